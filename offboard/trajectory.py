@@ -16,6 +16,7 @@ import math
 from bisect import bisect_right
 from collections.abc import Sequence as Seq
 from fractions import Fraction
+from itertools import pairwise
 from typing import Protocol
 
 from offboard.types import ZERO3, Reference, Vec3
@@ -72,7 +73,8 @@ def _build_hermite9_inverse() -> tuple[tuple[float, ...], ...]:
     """Exact inverse of M[k][j-5] = j!/(j-k)!, k = 0..4, j = 5..9 (p^(k)(1) of s^j)."""
     n = 5
     a = [
-        [Fraction(math.perm(j, k)) for j in range(5, 10)] + [Fraction(int(i == k)) for i in range(n)]
+        [Fraction(math.perm(j, k)) for j in range(5, 10)]
+        + [Fraction(int(i == k)) for i in range(n)]
         for k in range(n)
     ]
     for col in range(n):
@@ -90,24 +92,37 @@ def _build_hermite9_inverse() -> tuple[tuple[float, ...], ...]:
 _HERMITE9_INV = _build_hermite9_inverse()
 
 
-def _hermite9(d0: Seq[float], d1: Seq[float], h: float) -> tuple[tuple[float, ...], ...]:
+Tables = tuple[tuple[float, ...], ...]
+
+
+def _hermite9(d0: Seq[float], d1: Seq[float], h: float) -> tuple[Tables, Tables]:
     """Degree-9 polynomial on [0, h] with derivatives 0..4 equal to d0 at 0 and d1 at h.
 
-    Returns five coefficient tuples (highest power first) in the normalised time
-    s = t/h in [0, 1]; entry k evaluates the k-th time derivative (already scaled
-    by 1/h^k) by Horner's rule in s.
+    Returns two sets of five coefficient tuples (highest power first): ``lo`` in
+    the normalised time s = t/h and ``hi`` in s - 1, the same polynomial expanded
+    about each end, so each end state is reproduced exactly (evaluate ``lo`` for
+    s < 1/2, ``hi`` otherwise). Entry k gives the k-th time derivative (already
+    scaled by 1/h^k) by Horner's rule.
     """
     y0 = [d0[k] * h**k for k in range(5)]
     y1 = [d1[k] * h**k for k in range(5)]
     c = [y0[k] / math.factorial(k) for k in range(5)]
     b = [y1[k] - sum(math.perm(j, k) * c[j] for j in range(k, 5)) for k in range(5)]
     c += [sum(row[i] * b[i] for i in range(5)) for row in _HERMITE9_INV]
-    tables = []
-    for k in range(5):
-        scale = h**-k
-        dk = [c[i + k] * math.perm(i + k, k) * scale for i in range(10 - k)]
-        tables.append(tuple(float(x) for x in reversed(dk)))
-    return tuple(tables)
+    # Taylor coefficients about s = 1: exact end values for orders 0..4, shifted c above.
+    e = [y1[m] / math.factorial(m) for m in range(5)]
+    e += [sum(math.comb(j, m) * c[j] for j in range(m, 10)) for m in range(5, 10)]
+
+    def tables(coef: list[float], ends: Seq[float]) -> Tables:
+        out = []
+        for k in range(5):
+            scale = h**-k
+            dk = [coef[i + k] * math.perm(i + k, k) * scale for i in range(10 - k)]
+            dk[0] = ends[k]  # exact value at the expansion point
+            out.append(tuple(float(x) for x in reversed(dk)))
+        return tuple(out)
+
+    return tables(c, d0), tables(e, d1)
 
 
 def _horner(cs: tuple[float, ...], s: float) -> float:
@@ -117,8 +132,15 @@ def _horner(cs: tuple[float, ...], s: float) -> float:
     return r
 
 
-def _eval3(tx: tuple, ty: tuple, tz: tuple, s: float) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3]:
-    """Evaluate derivatives 0..4 of three axes' Hermite tables at normalised time s."""
+def _eval3(
+    lo: tuple[Tables, Tables, Tables], hi: tuple[Tables, Tables, Tables], s: float
+) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3]:
+    """Derivatives 0..4 of three axes' Hermite polynomials at normalised time s in [0, 1]."""
+    if s < 0.5:
+        tx, ty, tz = lo
+    else:
+        tx, ty, tz = hi
+        s -= 1.0
     out = []
     for k in range(5):
         out.append((_horner(tx[k], s), _horner(ty[k], s), _horner(tz[k], s)))
@@ -237,7 +259,7 @@ class Circle:
         s, c = math.sin(th), math.cos(th)
         f = self._f
         cx, cy, cz = self.center_ned_m
-        # x = r cos = r sin(th + pi/2): its k-th derivative is f_k times (cos, -sin, cos, -sin, cos).
+        # d^k/dt^k of r cos(th) is f_k times (cos, -sin, cos, -sin, cos)_k.
         return Reference(
             t_s,
             (cx + f[0] * c, cy + f[0] * s, cz),
@@ -309,7 +331,7 @@ class PolynomialC4:
             raise ValueError(f"need at least 2 waypoints, got {len(wps)}")
         if len(ts) != len(wps):
             raise ValueError(f"got {len(wps)} waypoints but {len(ts)} times")
-        if any(b <= a for a, b in zip(ts, ts[1:])):
+        if any(b <= a for a, b in pairwise(ts)):
             raise ValueError(f"times_s must be strictly increasing, got {ts}")
         self.waypoints_ned_m: tuple[Vec3, ...] = tuple(wps)
         self.times_s: tuple[float, ...] = tuple(ts)
@@ -333,8 +355,10 @@ class PolynomialC4:
         self._segments: list[tuple[float, float, tuple, tuple, tuple]] = []
         for i in range(n - 1):
             h = ts[i + 1] - ts[i]
-            tables = [_hermite9(knot_derivs[i][ax], knot_derivs[i + 1][ax], h) for ax in range(3)]
-            self._segments.append((ts[i], 1.0 / h, tables[0], tables[1], tables[2]))
+            tabs = [_hermite9(knot_derivs[i][ax], knot_derivs[i + 1][ax], h) for ax in range(3)]
+            lo = (tabs[0][0], tabs[1][0], tabs[2][0])
+            hi = (tabs[0][1], tabs[1][1], tabs[2][1])
+            self._segments.append((ts[i], 1.0 / h, lo, hi))
         self._starts = ts[:-1]
 
     def update(self, t_s: float) -> Reference:
@@ -343,8 +367,8 @@ class PolynomialC4:
             return Reference(t_s, self.waypoints_ned_m[0])
         if t_s >= self.times_s[-1]:
             return Reference(t_s, self.waypoints_ned_m[-1])
-        t_a, inv_h, tx, ty, tz = self._segments[bisect_right(self._starts, t_s) - 1]
-        p, v, a, j, s = _eval3(tx, ty, tz, (t_s - t_a) * inv_h)
+        t_a, inv_h, lo, hi = self._segments[bisect_right(self._starts, t_s) - 1]
+        p, v, a, j, s = _eval3(lo, hi, (t_s - t_a) * inv_h)
         return Reference(t_s, p, v, a, j, s)
 
 
@@ -381,11 +405,11 @@ class Transition:
             )
 
         h = self.length_s
-        self._tx, self._ty, self._tz = (
-            _hermite9(derivs(start, ax), derivs(end, ax), h) for ax in range(3)
-        )
+        tabs = [_hermite9(derivs(start, ax), derivs(end, ax), h) for ax in range(3)]
+        self._lo = (tabs[0][0], tabs[1][0], tabs[2][0])
+        self._hi = (tabs[0][1], tabs[1][1], tabs[2][1])
         yaw1 = start.yaw_rad + _wrap_pi(end.yaw_rad - start.yaw_rad)
-        self._tyaw = _hermite9(
+        self._yaw_lo, self._yaw_hi = _hermite9(
             (start.yaw_rad, start.yaw_rate_rad_s, 0.0, 0.0, 0.0),
             (yaw1, end.yaw_rate_rad_s, 0.0, 0.0, 0.0),
             h,
@@ -394,12 +418,15 @@ class Transition:
 
     def update(self, t_s: float) -> Reference:
         """Reference at time ``t_s`` (clamped to the blend interval)."""
-        tc = min(max(t_s, self.t0_s), self.t1_s)
-        s = (tc - self.t0_s) * self._inv_h
-        p, v, a, j, sn = _eval3(self._tx, self._ty, self._tz, s)
-        return Reference(
-            t_s, p, v, a, j, sn, _horner(self._tyaw[0], s), _horner(self._tyaw[1], s)
-        )
+        if t_s <= self.t0_s:
+            s = 0.0
+        elif t_s >= self.t1_s:
+            s = 1.0
+        else:
+            s = (t_s - self.t0_s) * self._inv_h
+        p, v, a, j, sn = _eval3(self._lo, self._hi, s)
+        yaw_tabs, sy = (self._yaw_lo, s) if s < 0.5 else (self._yaw_hi, s - 1.0)
+        return Reference(t_s, p, v, a, j, sn, _horner(yaw_tabs[0], sy), _horner(yaw_tabs[1], sy))
 
 
 class Shifted:
@@ -443,7 +470,7 @@ class Sequence:
         if len(segments) == 0:
             raise ValueError("Sequence needs at least one segment")
         starts = [_finite(t, "segment start time") for t, _ in segments]
-        if any(b <= a for a, b in zip(starts, starts[1:])):
+        if any(b <= a for a, b in pairwise(starts)):
             raise ValueError(f"segment start times must be strictly increasing, got {starts}")
         self._starts = starts
         self._trajs = [tr for _, tr in segments]

@@ -1,0 +1,131 @@
+"""``offboard`` command line: simulate, repro (and the flight commands as they land)."""
+
+from __future__ import annotations
+
+import argparse
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from offboard.config import ConfigError
+
+EXIT_OK = 0
+EXIT_FAIL = 1
+EXIT_CONFIG = 2
+
+
+def _need_sitl() -> None:
+    try:
+        import sitl  # noqa: F401
+    except ImportError:
+        raise SystemExit(
+            "error: this command needs the bundled simulator package 'sitl', which is not "
+            "installed here (the companion app itself runs without it)"
+        ) from None
+
+
+def cmd_simulate(a: argparse.Namespace) -> int:
+    """Offline closed loop: no sockets."""
+    _need_sitl()
+    from offboard.config import load_mission
+    from offboard.log import write_csv, write_json
+    from sitl.offline import simulate
+    from sitl.plantconfig import load_plant
+
+    mission = load_mission(a.mission)
+    plant = load_plant(a.plant)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rec = simulate(mission, plant, duration_s=a.duration)
+    rec.summary["mission"] = str(a.mission)
+    rec.summary["plant"] = str(a.plant)
+    every = max(1, int(round(mission.rate_hz / a.log_rate_hz))) if a.log_rate_hz else 1
+    write_csv(out / "flight.csv", rec.columns, every=every)
+    write_json(out / "summary.json", rec.summary)
+    if a.plot:
+        from offboard import plots
+
+        c = rec.columns
+        plots.top_view(c, out / "top_view.png")
+        plots.error_norm([(mission.name, c["t_s"], c["err_m"])], out / "error.png")
+        plots.thrust([("T", c["t_s"], c["thrust_n"])],
+                     [("(28)", rec.summary["thrust_bound_paper_n"]),
+                      ("rigorous", rec.summary["thrust_bound_rigorous_n"])], out / "thrust.png")
+        plots.estimates(c["t_s"], c, out / "estimates.png")
+    _print_summary(rec.summary)
+    return EXIT_OK if rec.summary["exit_reason"] == "completed" else EXIT_FAIL
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    keys = ("exit_reason", "duration_s", "output", "controller_rate_hz", "ss_mean_err_m",
+            "ss_max_err_m", "max_err_m", "t_conv_s", "max_thrust_n", "thrust_bound_paper_n",
+            "thrust_bound_rigorous_n", "thrust_clips", "m_hat_final_kg", "m_true_final_kg",
+            "realtime_factor")
+    for k in keys:
+        v = s.get(k)
+        if isinstance(v, float):
+            v = f"{v:.4g}"
+        print(f"  {k:24s} {v}")
+
+
+def cmd_repro(a: argparse.Namespace) -> int:
+    """The paper's Sec. V."""
+    _need_sitl()
+    from sitl import repro
+
+    s = repro.run(a.out)
+    out = Path(a.out)
+    print(f"offboard repro: wrote {out}/summary.json, {out}/REPORT.md and "
+          f"{len(s['figures'])} figures")
+    rows = [("case_i", "case i (0.3, 0.2)"), ("case_ii", "case ii (0.9, 0.6)"),
+            ("cargo_adaptive", "cargo, adaptive"), ("cargo_baseline", "cargo, non-adaptive")]
+    print(f"  {'scenario':22s} {'ss mean err':>12s} {'max T':>8s} {'(28)':>7s} "
+          f"{'rigorous':>9s} {'m_hat end':>10s} {'m true':>7s}")
+    for k, label in rows:
+        r = s[k]
+        print(f"  {label:22s} {r['ss_mean_err_m']:10.4f} m {r['max_thrust_n']:6.3f} N "
+              f"{r['thrust_bound_paper_n']:5.2f} N {r['thrust_bound_rigorous_n']:7.2f} N "
+              f"{r['m_hat_final_kg']:8.4f} kg {r['m_true_final_kg']:5.2f}")
+    print(f"  Lyapunov identity: max |dV/dt - (23)| = {s['lyapunov_residual_max']:.3g}, "
+          f"max |(23)| = {s['lyapunov_rhs_max']:.3g} (relative {s['lyapunov_relative']:.2e})")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    p = argparse.ArgumentParser(prog="offboard", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="fly a mission offline against a plant (no sockets)")
+    s.add_argument("mission", help="mission YAML")
+    s.add_argument("--plant", required=True, help="plant YAML")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--duration", type=float, default=None, help="override duration_s")
+    s.add_argument("--log-rate-hz", type=float, default=None,
+                   help="decimate flight.csv to this rate (default: every controller tick)")
+    s.add_argument("--plot", action="store_true", help="also write PNG plots")
+    s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("repro", help="reproduce the paper's Sec. V with figures and a report")
+    r.add_argument("--out", default="out/repro", help="output directory")
+    r.set_defaults(func=cmd_repro)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``offboard`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+

@@ -1,0 +1,425 @@
+"""Typed, validated configuration: missions (companion side) and plants (SITL side).
+
+Every key has a spec: type, range, default, unit. Loading checks every key and
+raises :class:`ConfigError` naming the file, the key, the value and what is
+allowed; the CLI turns that into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(Exception):
+    """A config value that is not allowed. ``str()`` is the user-facing message."""
+
+    def __init__(self, file: str, key: str, value: Any, allowed: str) -> None:
+        self.file, self.key, self.value, self.allowed = file, key, value, allowed
+        shown = "<missing>" if value is _MISSING else repr(value)
+        super().__init__(f"{file}: {key} = {shown}: {allowed}")
+
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "<missing>"
+
+
+_MISSING: Any = _Missing()
+REQUIRED: Any = _MISSING
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One key: ``kind`` in float|int|bool|str|vec3|vec2|floats|points|any, plus limits."""
+
+    kind: str
+    default: Any = REQUIRED
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[Any, ...] | None = None
+    nullable: bool = False
+    unit: str = ""
+    doc: str = ""
+
+    def describe(self) -> str:
+        """Human text of what is allowed."""
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        what = {
+            "float": "a number",
+            "int": "an integer",
+            "bool": "true or false",
+            "str": "a string",
+            "vec3": "a list of 3 numbers",
+            "vec2": "a list of 2 numbers",
+            "floats": "a list of numbers",
+            "points": "a list of [x, y, z] points",
+        }.get(self.kind, self.kind)
+        rng = ""
+        if self.lo is not None or self.hi is not None:
+            lo = "-inf" if self.lo is None else f"{self.lo:g}"
+            hi = "inf" if self.hi is None else f"{self.hi:g}"
+            rng = f" in {'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}"
+            rng += ")" if self.hi_open or self.hi is None else "]"
+        each = " (each)" if self.kind in ("vec3", "vec2", "floats") and rng else ""
+        unit = f" {self.unit}" if self.unit else ""
+        null = " or null" if self.nullable else ""
+        return f"{what}{each}{rng}{unit}{null}"
+
+
+Schema = dict[str, "Spec | Schema"]
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _check_range(spec: Spec, x: float) -> bool:
+    if not math.isfinite(x):
+        return False
+    if spec.lo is not None and (x < spec.lo or (spec.lo_open and x == spec.lo)):
+        return False
+    return not (spec.hi is not None and (x > spec.hi or (spec.hi_open and x == spec.hi)))
+
+
+def _coerce(spec: Spec, value: Any, file: str, key: str) -> Any:
+    def bad() -> ConfigError:
+        return ConfigError(file, key, value, f"must be {spec.describe()}")
+
+    if value is None:
+        if spec.nullable:
+            return None
+        raise bad()
+    k = spec.kind
+    if k == "any":
+        return value
+    if spec.choices is not None:
+        if value not in spec.choices:
+            close = difflib.get_close_matches(str(value), [str(c) for c in spec.choices], 1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(file, key, value, f"must be {spec.describe()}{hint}")
+        return value
+    if k == "float":
+        if not _is_num(value) or not _check_range(spec, float(value)):
+            raise bad()
+        return float(value)
+    if k == "int":
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise bad()
+        if not _check_range(spec, float(value)):
+            raise bad()
+        return value
+    if k == "bool":
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if k == "str":
+        if not isinstance(value, str) or not value:
+            raise bad()
+        return value
+    if k in ("vec3", "vec2", "floats"):
+        n = {"vec3": 3, "vec2": 2}.get(k)
+        if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+            raise bad()
+        if k == "floats" and len(value) == 0:
+            raise bad()
+        for i, x in enumerate(value):
+            if not _is_num(x) or not _check_range(spec, float(x)):
+                raise ConfigError(file, f"{key}[{i}]", x, f"must be {spec.describe()}")
+        return tuple(float(x) for x in value)
+    if k == "points":
+        if not isinstance(value, (list, tuple)) or len(value) == 0:
+            raise bad()
+        out = []
+        for i, pt in enumerate(value):
+            if not isinstance(pt, (list, tuple)) or len(pt) != 3:
+                raise ConfigError(file, f"{key}[{i}]", pt, "must be a point [x, y, z] in m")
+            for j, x in enumerate(pt):
+                if not _is_num(x) or not math.isfinite(float(x)):
+                    raise ConfigError(file, f"{key}[{i}][{j}]", x, "must be a finite number (m)")
+            out.append(tuple(float(x) for x in pt))
+        return tuple(out)
+    raise AssertionError(f"unknown spec kind {k}")
+
+
+def validate(doc: Any, schema: Schema, file: str, prefix: str = "") -> dict[str, Any]:
+    """Check ``doc`` against ``schema``: no unknown keys, every value in range, defaults filled."""
+    where = prefix.rstrip(".") or "<top level>"
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise ConfigError(file, where, doc, "must be a mapping of keys to values")
+    for key in doc:
+        if key not in schema:
+            close = difflib.get_close_matches(str(key), list(schema), 1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                file, prefix + str(key), doc[key],
+                f"unknown key (allowed here: {', '.join(sorted(schema))}){hint}",
+            )
+    out: dict[str, Any] = {}
+    for key, spec in schema.items():
+        full = prefix + key
+        if isinstance(spec, dict):
+            out[key] = validate(doc.get(key), spec, file, full + ".")
+            continue
+        if key not in doc:
+            if spec.default is REQUIRED:
+                raise ConfigError(file, full, _MISSING, f"is required: {spec.describe()}")
+            out[key] = spec.default
+            continue
+        out[key] = _coerce(spec, doc[key], file, full)
+    return out
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read a YAML file; syntax errors become a ConfigError with the line."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError(str(p), "<file>", str(p), "file not found") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "<file>", str(p), f"cannot be read ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(str(p), "<yaml>", where, f"is not valid YAML: {problem}") from None
+
+
+def cross_check(file: str, key: str, value: Any, ok: bool, allowed: str) -> None:
+    """Raise a ConfigError for a rule that spans several keys."""
+    if not ok:
+        raise ConfigError(file, key, value, allowed)
+
+
+def load(path: str | Path, schema: Schema, post: Callable[[dict[str, Any], str], Any]) -> Any:
+    """Load, validate and build: ``post(validated_dict, file)`` returns the typed config."""
+    doc = load_yaml(path)
+    data = validate(doc, schema, str(path))
+    return post(data, str(path))
+
+
+# --------------------------------------------------------------------------
+# Mission schema (what a companion can know)
+# --------------------------------------------------------------------------
+
+def _f(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
+       lo_open: bool = False, hi_open: bool = False, unit: str = "", nullable: bool = False,
+       doc: str = "") -> Spec:
+    return Spec("float", default, lo, hi, lo_open, hi_open, None, nullable, unit, doc)
+
+
+def _v3(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
+        lo_open: bool = False, unit: str = "") -> Spec:
+    return Spec("vec3", default, lo, hi, lo_open, False, None, False, unit)
+
+
+def _choice(default: Any, *choices: Any) -> Spec:
+    return Spec("str", default, choices=tuple(choices))
+
+
+TRAJECTORY_SCHEMAS: dict[str, Schema] = {
+    "lissajous": {
+        "type": _choice(REQUIRED, "lissajous"),
+        "ax_m": _f(2.0, 0.0, 1000.0, unit="m"),
+        "ay_m": _f(2.0, 0.0, 1000.0, unit="m"),
+        "az_m": _f(-1.5, -1000.0, 1000.0, unit="m"),
+        "wx_rad_s": _f(0.3, 0.0, 20.0, unit="rad/s"),
+        "wy_rad_s": _f(0.2, 0.0, 20.0, unit="rad/s"),
+        "phase_x_rad": _f(math.pi / 2, -10.0, 10.0, unit="rad"),
+        "phase_y_rad": _f(0.0, -10.0, 10.0, unit="rad"),
+        "tilt_rad": _f(math.pi / 20, -math.pi, math.pi, unit="rad"),
+        "center_ned_m": _v3((0.0, 0.0, 0.0), -1e4, 1e4, unit="m"),
+    },
+    "hover": {
+        "type": _choice(REQUIRED, "hover"),
+        "pos_ned_m": _v3(REQUIRED, -1e4, 1e4, unit="m"),
+        "yaw_rad": _f(0.0, -math.pi, math.pi, unit="rad"),
+    },
+    "circle": {
+        "type": _choice(REQUIRED, "circle"),
+        "center_ned_m": _v3(REQUIRED, -1e4, 1e4, unit="m"),
+        "radius_m": _f(REQUIRED, 0.0, 1000.0, lo_open=True, unit="m"),
+        "omega_rad_s": _f(REQUIRED, -20.0, 20.0, unit="rad/s"),
+        "phase_rad": _f(0.0, -10.0, 10.0, unit="rad"),
+    },
+    "figure_eight": {
+        "type": _choice(REQUIRED, "figure_eight"),
+        "center_ned_m": _v3(REQUIRED, -1e4, 1e4, unit="m"),
+        "ax_m": _f(REQUIRED, 0.0, 1000.0, lo_open=True, unit="m"),
+        "ay_m": _f(REQUIRED, 0.0, 1000.0, lo_open=True, unit="m"),
+        "omega_rad_s": _f(REQUIRED, 0.0, 20.0, lo_open=True, unit="rad/s"),
+    },
+    "polynomial": {
+        "type": _choice(REQUIRED, "polynomial"),
+        "waypoints_ned_m": Spec("points", REQUIRED, unit="m"),
+        "times_s": Spec("floats", REQUIRED, 0.0, 1e6, unit="s"),
+    },
+}
+
+
+def validate_trajectory(doc: Any, file: str, prefix: str = "trajectory.") -> dict[str, Any]:
+    """Validate a trajectory section against the schema of its ``type``."""
+    where = prefix.rstrip(".")
+    if not isinstance(doc, dict):
+        raise ConfigError(file, where, doc, "must be a mapping with a 'type' key")
+    kind = doc.get("type", _MISSING)
+    if kind not in TRAJECTORY_SCHEMAS:
+        close = difflib.get_close_matches(str(kind), list(TRAJECTORY_SCHEMAS), 1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(
+            file, prefix + "type", kind,
+            f"must be one of {', '.join(TRAJECTORY_SCHEMAS)}{hint}",
+        )
+    data = validate(doc, TRAJECTORY_SCHEMAS[kind], file, prefix)
+    if kind == "polynomial":
+        wps, times = data["waypoints_ned_m"], data["times_s"]
+        cross_check(file, prefix + "times_s", list(times), len(times) == len(wps),
+                    f"must have one time per waypoint ({len(wps)} waypoints)")
+        cross_check(file, prefix + "times_s", list(times), len(times) >= 2,
+                    "needs at least 2 waypoints and times")
+        ok = all(b > a for a, b in zip(times, times[1:]))
+        cross_check(file, prefix + "times_s", list(times), ok, "must be strictly increasing")
+    return data
+
+
+CONTROLLER_SCHEMA: Schema = {
+    "output": _choice("torque", "torque", "rate"),
+    "rate_hz": _f(250.0, 1.0, 10000.0, unit="Hz"),
+    "k1": _f(5.0, 0.0, 1e3, lo_open=True),
+    "k2": _f(3.0, 0.0, 1e3, lo_open=True),
+    "k3": _f(4.0, 0.0, 1e3, lo_open=True),
+    "zeta": _f(0.5, 0.0, 1e3, lo_open=True),
+    "sigma_max": _f(1.5, 0.0, 1e3, lo_open=True, unit="m/s^2"),
+    "delta": _f(0.05, 0.0, 10.0, lo_open=True, unit="m/s"),
+    "g_m_s2": _f(9.8, 0.0, 100.0, lo_open=True, unit="m/s^2"),
+    "adaptive": Spec("bool", True),
+    "adaptation": {
+        "gamma1": _f(0.8, 0.0, 1e6),
+        "gamma2": _f(0.01, 0.0, 1e6),
+        "lambda1": _v3((0.01, 0.01, 0.01), 0.0, 1e6),
+        "lambda2": _v3((0.01, 0.01, 0.01), 0.0, 1e6),
+        "gamma_beta": Spec("vec2", (0.01, 0.01), 0.0, 1e6),
+    },
+    "initial": {
+        "m_hat_kg": _f(0.15, 0.0, 1e4, lo_open=True, unit="kg"),
+        "b_hat_m_s2": _v3((0.0, 0.0, 0.0), -1e3, 1e3, unit="m/s^2"),
+        "j_hat_kg_m2": Spec("vec3", None, 0.0, 1e3, lo_open=True, nullable=True, unit="kg m^2"),
+    },
+    "projection": {
+        "eps_delta": _f(0.1, 0.0, 1e3, lo_open=True, unit="1/kg"),
+        "eps_b": _f(0.05, 0.0, 1e3, lo_open=True, unit="m/s^2"),
+        "eps_beta_frac": _f(0.05, 0.0, 0.9, lo_open=True),
+        "j_ratio_min": _f(0.3, 0.0, 1.0, lo_open=True),
+        "j_ratio_max": _f(3.0, 1.0, 1e3),
+    },
+    "rate_output": {
+        "clip_rad_s": _f(None, 0.0, 100.0, lo_open=True, unit="rad/s", nullable=True),
+        "tau_ff_s": _f(0.0, 0.0, 1.0, unit="s"),
+    },
+    "bias_compensation": Spec("bool", False),
+    "yaw": {
+        "mode": _choice("none", "none", "hold", "track"),
+        "kp": _f(2.0, 0.0, 100.0),
+        "kd": _f(3.0, 0.0, 100.0),
+    },
+}
+
+VEHICLE_SCHEMA: Schema = {
+    "m_min_kg": _f(0.1, 0.0, 1e4, lo_open=True, unit="kg"),
+    "m_max_kg": _f(0.3, 0.0, 1e4, lo_open=True, unit="kg"),
+    "bbar_m_s2": _f(1.0, 0.0, 100.0, lo_open=True, unit="m/s^2"),
+    "j_nominal_kg_m2": _v3((6.5e-4, 6.5e-4, 1.3e-3), 0.0, 1e3, lo_open=True, unit="kg m^2"),
+    "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True),
+}
+
+MISSION_SCHEMA: Schema = {
+    "name": Spec("str", "mission"),
+    "description": Spec("str", "", nullable=True),
+    "duration_s": _f(60.0, 0.0, 86400.0, lo_open=True, unit="s"),
+    "controller": CONTROLLER_SCHEMA,
+    "vehicle": VEHICLE_SCHEMA,
+    "trajectory": Spec("any", REQUIRED),
+}
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission: controller, vehicle knowledge, trajectory."""
+
+    file: str
+    name: str
+    duration_s: float
+    rate_hz: float
+    controller: Any  # ControllerParams (imported lazily to keep config import-light)
+    trajectory: dict[str, Any]
+    thrust_max_n: float | None
+    raw: dict[str, Any]
+
+
+def _build_mission(d: dict[str, Any], file: str) -> Mission:
+    from offboard.control.backstepping import ControllerParams
+
+    c, v = d["controller"], d["vehicle"]
+    cross_check(file, "vehicle.m_max_kg", v["m_max_kg"], v["m_max_kg"] > v["m_min_kg"],
+                f"must be > vehicle.m_min_kg = {v['m_min_kg']:g}")
+    m0 = c["initial"]["m_hat_kg"]
+    cross_check(file, "controller.initial.m_hat_kg", m0,
+                v["m_min_kg"] <= m0 <= v["m_max_kg"],
+                f"must lie in [m_min_kg, m_max_kg] = [{v['m_min_kg']:g}, {v['m_max_kg']:g}] kg")
+    lim = c["zeta"] * c["sigma_max"]
+    cross_check(file, "controller.delta", c["delta"], c["delta"] < lim,
+                f"must be < zeta * sigma_max = {lim:g}: the hover equilibrium needs "
+                f"sigma(z0) = delta/zeta inside the saturation, so none exists otherwise")
+    pr = c["projection"]
+    cross_check(file, "controller.projection.eps_delta", pr["eps_delta"],
+                pr["eps_delta"] < 1.0 / v["m_max_kg"],
+                f"must be < 1/m_max_kg = {1.0 / v['m_max_kg']:g} so that hbar(Delta) stays > 0")
+    for i, b in enumerate(c["initial"]["b_hat_m_s2"]):
+        cross_check(file, f"controller.initial.b_hat_m_s2[{i}]", b, abs(b) <= v["bbar_m_s2"],
+                    f"must lie in [-bbar, bbar] = [-{v['bbar_m_s2']:g}, {v['bbar_m_s2']:g}]")
+    jn = v["j_nominal_kg_m2"]
+    j0 = c["initial"]["j_hat_kg_m2"] or jn
+    for i in range(2):
+        ok = pr["j_ratio_min"] * jn[i] <= j0[i] <= pr["j_ratio_max"] * jn[i]
+        cross_check(file, f"controller.initial.j_hat_kg_m2[{i}]", j0[i], ok,
+                    f"must lie in [j_ratio_min, j_ratio_max] x nominal = "
+                    f"[{pr['j_ratio_min'] * jn[i]:g}, {pr['j_ratio_max'] * jn[i]:g}]")
+    ad = c["adaptation"]
+    params = ControllerParams(
+        k1=c["k1"], k2=c["k2"], k3=c["k3"], zeta=c["zeta"],
+        gamma1=ad["gamma1"], gamma2=ad["gamma2"], lambda1=ad["lambda1"],
+        lambda2=ad["lambda2"], gamma_beta=ad["gamma_beta"],
+        sigma_max=c["sigma_max"], delta=c["delta"], g_m_s2=c["g_m_s2"],
+        m_min_kg=v["m_min_kg"], m_max_kg=v["m_max_kg"], m_hat0_kg=m0,
+        bbar_m_s2=v["bbar_m_s2"], b_hat0_m_s2=c["initial"]["b_hat_m_s2"],
+        eps_delta=pr["eps_delta"], eps_b=pr["eps_b"], j_nominal_kg_m2=jn, j_hat0_kg_m2=j0,
+        j_ratio_min=pr["j_ratio_min"], j_ratio_max=pr["j_ratio_max"],
+        eps_beta_frac=pr["eps_beta_frac"], output=c["output"],
+        rate_clip_rad_s=c["rate_output"]["clip_rad_s"], tau_ff_s=c["rate_output"]["tau_ff_s"],
+        bias_compensation=c["bias_compensation"], yaw_mode=c["yaw"]["mode"],
+        yaw_kp=c["yaw"]["kp"], yaw_kd=c["yaw"]["kd"], adaptive=c["adaptive"],
+    )
+    traj = validate_trajectory(d["trajectory"], file)
+    return Mission(
+        file=file, name=d["name"], duration_s=d["duration_s"], rate_hz=c["rate_hz"],
+        controller=params, trajectory=traj, thrust_max_n=v["thrust_max_n"], raw=d,
+    )
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission YAML."""
+    return load(path, MISSION_SCHEMA, _build_mission)

@@ -1,0 +1,124 @@
+"""Plant configuration (the SITL side): true parameters the companion never sees."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from offboard.config import REQUIRED, ConfigError, Schema, Spec, load, validate
+from offboard.geometry import euler_to_rot
+from sitl.dynamics import Event, PlantParams, State, make_state
+from sitl.rate_loop import RateLoopParams
+
+
+def _f(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
+       lo_open: bool = False, unit: str = "", nullable: bool = False) -> Spec:
+    return Spec("float", default, lo, hi, lo_open, False, None, nullable, unit)
+
+
+def _v3(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
+        lo_open: bool = False, unit: str = "", nullable: bool = False) -> Spec:
+    return Spec("vec3", default, lo, hi, lo_open, False, None, nullable, unit)
+
+
+PLANT_SCHEMA: Schema = {
+    "name": Spec("str", "plant"),
+    "description": Spec("str", "", nullable=True),
+    "mass_kg": _f(REQUIRED, 0.0, 1e4, lo_open=True, unit="kg"),
+    "j_kg_m2": _v3(REQUIRED, 0.0, 1e3, lo_open=True, unit="kg m^2"),
+    "b_v_m_s2": _v3((0.0, 0.0, 0.0), -100.0, 100.0, unit="m/s^2"),
+    "g_m_s2": _f(9.8, 0.0, 100.0, lo_open=True, unit="m/s^2"),
+    "physics_rate_hz": _f(1000.0, 10.0, 100000.0, unit="Hz"),
+    "ground": Spec("bool", False),
+    "actuators": {
+        "motor_tau_s": _f(0.0, 0.0, 1.0, unit="s"),
+        "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True),
+        "thrust_min_n": _f(None, -1e5, 1e5, unit="N", nullable=True),
+        "torque_max_nm": _v3(None, 0.0, 1e4, lo_open=True, unit="N m", nullable=True),
+    },
+    "initial": {
+        "pos_ned_m": _v3((0.0, 0.0, 0.0), -1e4, 1e4, unit="m"),
+        "vel_ned_m_s": _v3((0.0, 0.0, 0.0), -1e3, 1e3, unit="m/s"),
+        "euler_rad": _v3((0.0, 0.0, 0.0), -math.pi, math.pi, unit="rad"),
+        "omega_frd_rad_s": _v3((0.0, 0.0, 0.0), -100.0, 100.0, unit="rad/s"),
+    },
+    "rate_loop": {
+        "kp": _v3((60.0, 60.0, 30.0), 0.0, 1e5),
+        "ki": _v3((100.0, 100.0, 30.0), 0.0, 1e5),
+        "kd": _v3((0.0, 0.0, 0.0), 0.0, 1e3),
+        "ff": _v3((0.0, 0.0, 0.0), 0.0, 1e3),
+        "int_lim": _v3((10.0, 10.0, 5.0), 0.0, 1e5),
+        "j_ap_kg_m2": _v3(None, 0.0, 1e3, lo_open=True, unit="kg m^2", nullable=True),
+    },
+    "events": Spec("any", []),
+}
+
+_EVENT_KINDS = {
+    "mass_kg": ("mass", Spec("float", REQUIRED, 0.0, 1e4, lo_open=True, unit="kg")),
+    "inertia_kg_m2": ("inertia", Spec("vec3", REQUIRED, 0.0, 1e3, lo_open=True, unit="kg m^2")),
+    "disturbance_m_s2": ("disturbance", Spec("vec3", REQUIRED, -100.0, 100.0, unit="m/s^2")),
+    "gust_m_s2": ("gust", Spec("vec3", REQUIRED, -100.0, 100.0, unit="m/s^2")),
+}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """A validated plant: parameters, physics rate, initial state, inner rate loop."""
+
+    file: str
+    name: str
+    params: PlantParams
+    physics_rate_hz: float
+    initial_state: State
+    rate_loop: RateLoopParams
+    raw: dict[str, Any]
+
+
+def _events(items: Any, file: str) -> tuple[Event, ...]:
+    if not isinstance(items, list):
+        raise ConfigError(file, "events", items, "must be a list of events")
+    out = []
+    for i, item in enumerate(items):
+        key = f"events[{i}]"
+        if not isinstance(item, dict):
+            raise ConfigError(file, key, item, "must be a mapping such as {t_s: 20, mass_kg: 0.25}")
+        kinds = [k for k in item if k in _EVENT_KINDS]
+        if len(kinds) != 1:
+            raise ConfigError(file, key, item, "needs exactly one of " + ", ".join(_EVENT_KINDS))
+        kname = kinds[0]
+        kind, vspec = _EVENT_KINDS[kname]
+        schema: Schema = {"t_s": Spec("float", REQUIRED, 0.0, 1e6, unit="s"), kname: vspec}
+        if kind == "gust":
+            schema["duration_s"] = Spec("float", REQUIRED, 0.0, 1e6, lo_open=True, unit="s")
+        d = validate(item, schema, file, key + ".")
+        out.append(Event(d["t_s"], kind, d[kname], d.get("duration_s", 0.0)))
+    return tuple(out)
+
+
+def _build(d: dict[str, Any], file: str) -> PlantConfig:
+    a = d["actuators"]
+    tmax = math.inf if a["thrust_max_n"] is None else a["thrust_max_n"]
+    tmin = -math.inf if a["thrust_min_n"] is None else a["thrust_min_n"]
+    if not tmin < tmax:
+        raise ConfigError(file, "actuators.thrust_min_n", tmin,
+                          f"must be < actuators.thrust_max_n = {tmax:g}")
+    params = PlantParams(
+        mass_kg=d["mass_kg"], j_kg_m2=d["j_kg_m2"], b_v_m_s2=d["b_v_m_s2"], g_m_s2=d["g_m_s2"],
+        motor_tau_s=a["motor_tau_s"], thrust_max_n=tmax, thrust_min_n=tmin,
+        torque_max_nm=a["torque_max_nm"] or (math.inf, math.inf, math.inf),
+        ground=d["ground"], events=_events(d["events"], file),
+    )
+    ini = d["initial"]
+    s0 = make_state(ini["pos_ned_m"], ini["vel_ned_m_s"], euler_to_rot(*ini["euler_rad"]),
+                    ini["omega_frd_rad_s"])
+    rl = d["rate_loop"]
+    rlp = RateLoopParams(kp=rl["kp"], ki=rl["ki"], kd=rl["kd"], ff=rl["ff"], int_lim=rl["int_lim"],
+                         j_ap_kg_m2=rl["j_ap_kg_m2"] or d["j_kg_m2"])
+    return PlantConfig(file, d["name"], params, d["physics_rate_hz"], s0, rlp, d)
+
+
+def load_plant(path: str | Path) -> PlantConfig:
+    """Load and validate a plant YAML."""
+    return load(path, PLANT_SCHEMA, _build)
