@@ -49,7 +49,7 @@ def _phase_stats(rec: FlightRecord, edges: list[float]) -> list[dict[str, Any]]:
     return out
 
 
-def run(out_dir: str | Path, lyapunov_s: float = 8.0, lyapunov_dt_s: float = 1e-4,
+def run(out_dir: str | Path, lyapunov_s: float = 8.0, lyapunov_dt_s: float = 2e-4,
         log_every: int = 10) -> dict[str, Any]:
     """Fly every scenario, write figures, ``summary.json`` and ``REPORT.md``."""
     out = Path(out_dir)

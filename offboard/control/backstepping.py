@@ -437,8 +437,14 @@ class BacksteppingController:
         self, state: VehicleState, ref: Reference, est: Estimates, truth: PlantTruth
     ) -> float:
         """``V`` of Theorem 2's proof; needs the true mass, inertia and disturbance."""
+        v_state, v_est = self.lyapunov_parts(state, ref, est, truth)
+        return v_state + v_est
+
+    def lyapunov_parts(
+        self, state: VehicleState, ref: Reference, est: Estimates, truth: PlantTruth
+    ) -> tuple[float, float]:
+        """``V`` split into its error part (z2, z0, z3) and its estimation-error part."""
         p = self.params
-        sat_int = _ln_cosh
         px, py, pz = state.pos_ned_m
         vx, vy, vz = state.vel_ned_m_s
         r = state.rot_body_to_ned
@@ -450,27 +456,45 @@ class BacksteppingController:
         z2 = (vx - vdx - dl * r[2], vy - vdy - dl * r[5], vz - vdz - dl * r[8])
         z1 = (px - pdx, py - pdy, pz - pdz)
         z0 = [p.k1 * (z1[i] + p.zeta * z2[i]) for i in range(3)]
-        ax = self.evaluate_n(state, ref, est)
-        z3a = ax[0] - dl * w2
-        z3b = ax[1] + dl * w1
+        n = self.evaluate_n(state, ref, est)
+        z3a = n[0] - dl * w2
+        z3b = n[1] + dl * w1
         v = 0.5 * (z2[0] ** 2 + z2[1] ** 2 + z2[2] ** 2)
-        v += p.sigma_max * sum(sat_int(z) for z in z0) / p.k1
+        v += p.sigma_max * sum(_ln_cosh(z) for z in z0) / p.k1
         v += 0.5 * (z3a * z3a + z3b * z3b)
         if not p.adaptive:
-            return v
+            return v, 0.0
         delta_true = 1.0 / truth.mass_kg
         d1, b1x, b1y, b1z, d2, b2x, b2y, b2z, be1, be2 = est
-        v += self._pd.lyapunov_term(d1, delta_true) / p.gamma1
-        v += self._pd.lyapunov_term(d2, delta_true) / p.gamma2
+        ve = self._pd.lyapunov_term(d1, delta_true) / p.gamma1
+        ve += self._pd.lyapunov_term(d2, delta_true) / p.gamma2
         for bh, bt, lam in zip((b1x, b1y, b1z), truth.b_v_m_s2, p.lambda1):
-            v += self._pb.lyapunov_term(bh, bt) / lam
+            ve += self._pb.lyapunov_term(bh, bt) / lam
         for bh, bt, lam in zip((b2x, b2y, b2z), truth.b_v_m_s2, p.lambda2):
-            v += self._pb.lyapunov_term(bh, bt) / lam
+            ve += self._pb.lyapunov_term(bh, bt) / lam
         if p.output == "torque":
             j1, j2, _ = truth.j_kg_m2
-            v += self._pbeta[0].lyapunov_term(be1, -1.0 / j2) / p.gamma_beta[0]
-            v += self._pbeta[1].lyapunov_term(be2, 1.0 / j1) / p.gamma_beta[1]
-        return v
+            ve += self._pbeta[0].lyapunov_term(be1, -1.0 / j2) / p.gamma_beta[0]
+            ve += self._pbeta[1].lyapunov_term(be2, 1.0 / j1) / p.gamma_beta[1]
+        return v, ve
+
+    def lyapunov_est_rate(self, est: Estimates, est_dot: Estimates, truth: PlantTruth) -> float:
+        """d/dt of the estimation-error part of V: ``sum (hbar(x) - x_true) x' / gain``."""
+        p = self.params
+        if not p.adaptive:
+            return 0.0
+        dt_ = 1.0 / truth.mass_kg
+        out = (self._pd.value(est[0]) - dt_) * est_dot[0] / p.gamma1
+        out += (self._pd.value(est[4]) - dt_) * est_dot[4] / p.gamma2
+        for i in range(3):
+            bt = truth.b_v_m_s2[i]
+            out += (self._pb.value(est[1 + i]) - bt) * est_dot[1 + i] / p.lambda1[i]
+            out += (self._pb.value(est[5 + i]) - bt) * est_dot[5 + i] / p.lambda2[i]
+        if p.output == "torque":
+            j1, j2, _ = truth.j_kg_m2
+            out += (self._pbeta[0].value(est[8]) + 1.0 / j2) * est_dot[8] / p.gamma_beta[0]
+            out += (self._pbeta[1].value(est[9]) - 1.0 / j1) * est_dot[9] / p.gamma_beta[1]
+        return out
 
     def evaluate_n(self, state: VehicleState, ref: Reference, est: Estimates) -> Vec3:
         """``n = R^T a`` (note 2), for diagnostics and the Lyapunov function."""

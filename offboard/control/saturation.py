@@ -88,9 +88,20 @@ class Projection:
     def lyapunov_term(self, estimate: float, truth: float) -> float:
         """``int_0^{estimate - truth} (hbar(rho + truth) - truth) d rho`` (eq. 4), >= 0.
 
-        Equals ``H(estimate) - H(truth) - truth (estimate - truth)``; positive
-        definite in the estimation error when ``truth`` lies inside the bounds.
+        Equals ``H(estimate) - H(truth) - truth (estimate - truth)``. For a truth
+        inside the bounds (Assumption 1) it is evaluated without that
+        cancellation: ``(c - truth)^2 / 2`` up to ``c = clamp(estimate)``, plus
+        the closed-form integral over the bent part outside the bounds.
         """
-        return self.antiderivative(estimate) - self.antiderivative(truth) - truth * (
-            estimate - truth
-        )
+        a, b, e = self.upper, self.lower, self.eps
+        if not b <= truth <= a:
+            return self.antiderivative(estimate) - self.antiderivative(truth) - truth * (
+                estimate - truth
+            )
+        if estimate > a:
+            d = estimate - a
+            return 0.5 * (a - truth) ** 2 + (a - truth + e) * d - e * e * -math.expm1(-d / e)
+        if estimate < b:
+            d = b - estimate
+            return 0.5 * (b - truth) ** 2 + (truth - b + e) * d - e * e * -math.expm1(-d / e)
+        return 0.5 * (estimate - truth) ** 2
