@@ -52,7 +52,9 @@ def _row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, float
          cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> None:
     r = st.rot_body_to_ned
     c = rec.columns
-    z = status.z1
+    ex = st.pos_ned_m[0] - ref_pos[0]
+    ey = st.pos_ned_m[1] - ref_pos[1]
+    ez = st.pos_ned_m[2] - ref_pos[2]
     c["t_s"].append(st.t_s)
     c["x_m"].append(st.pos_ned_m[0])
     c["y_m"].append(st.pos_ned_m[1])
@@ -60,7 +62,7 @@ def _row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, float
     c["xd_m"].append(ref_pos[0])
     c["yd_m"].append(ref_pos[1])
     c["zd_m"].append(ref_pos[2])
-    c["err_m"].append(math.sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]))
+    c["err_m"].append(math.sqrt(ex * ex + ey * ey + ez * ez))  # against the true reference
     c["vx_m_s"].append(st.vel_ned_m_s[0])
     c["vy_m_s"].append(st.vel_ned_m_s[1])
     c["vz_m_s"].append(st.vel_ned_m_s[2])

@@ -1,0 +1,166 @@
+"""Config validation: every bad value is one clear message and exit code 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from offboard.cli import main
+from offboard.config import ConfigError, load_mission
+from sitl.plantconfig import load_plant
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+MISSION = CONFIGS / "missions" / "paper_case_i.yaml"
+PLANT = CONFIGS / "plants" / "paper.yaml"
+
+
+def _edit(src: Path, edits: dict[str, Any]) -> dict[str, Any]:
+    d = yaml.safe_load(src.read_text())
+    for k, v in edits.items():
+        node = d
+        *path, last = k.split(".")
+        for p in path:
+            node = node.setdefault(p, {})
+        if v is _DELETE:
+            node.pop(last, None)
+        else:
+            node[last] = v
+    return d
+
+
+_DELETE = object()
+
+# (edits, key named in the message, a fragment of the explanation)
+MISSION_CASES = [
+    ({"controller.k1": -1.0}, "controller.k1", "(0, 1000]"),
+    ({"controller.k2": "three"}, "controller.k2", "a number"),
+    ({"controller.sigma_max": 0.0}, "controller.sigma_max", "(0, 1000]"),
+    ({"controller.delta": 0.8}, "controller.delta", "no"),
+    ({"controller.rate_hz": 0}, "controller.rate_hz", "[1, 10000]"),
+    ({"controller.output": "torq"}, "controller.output", "did you mean 'torque'"),
+    ({"controller.gains": {"k1": 1}}, "controller.gains", "unknown key"),
+    ({"controller.k_1": 5.0}, "controller.k_1", "did you mean 'k1'"),
+    ({"vehicle.m_min_kg": -0.1}, "vehicle.m_min_kg", "(0, 10000] kg"),
+    ({"vehicle.m_min_kg": 0.3}, "vehicle.m_max_kg", "must be > vehicle.m_min_kg"),
+    ({"controller.initial.m_hat_kg": 0.5}, "controller.initial.m_hat_kg", "[0.1, 0.3]"),
+    ({"controller.initial.b_hat_m_s2": [0, 0, 2.0]}, "controller.initial.b_hat_m_s2[2]",
+     "[-bbar, bbar]"),
+    ({"controller.adaptation.lambda1": [0.1, 0.1]}, "controller.adaptation.lambda1",
+     "a list of 3 numbers"),
+    ({"controller.adaptation.gamma1": float("nan")}, "controller.adaptation.gamma1", "[0, "),
+    ({"duration_s": -5}, "duration_s", "(0, 86400] s"),
+    ({"trajectory": _DELETE}, "trajectory", "is required"),
+    ({"trajectory": {"type": "spiral"}}, "trajectory.type", "one of"),
+    ({"trajectory": {"type": "hover"}}, "trajectory.pos_ned_m", "is required"),
+    ({"trajectory": {"type": "polynomial", "waypoints_ned_m": [[0, 0, 0], [1, ".inf", 0]],
+                     "times_s": [0, 1]}}, "trajectory.waypoints_ned_m[1][1]", "finite"),
+    ({"trajectory": {"type": "polynomial", "waypoints_ned_m": [[0, 0, 0], [1, 1, 0]],
+                     "times_s": [0, 0]}}, "trajectory.times_s", "strictly increasing"),
+    ({"trajectory": {"type": "polynomial", "waypoints_ned_m": [[0, 0, 0], [1, 1, 0]],
+                     "times_s": [0]}}, "trajectory.times_s", "one time per waypoint"),
+    ({"trajectory": {"type": "circle", "center_ned_m": [0, 0, -1], "radius_m": 0,
+                     "omega_rad_s": 1}}, "trajectory.radius_m", "(0, 1000] m"),
+    ({"controller.projection.eps_delta": 5.0}, "controller.projection.eps_delta", "1/m_max"),
+    ({"controller.yaw.mode": "spin"}, "controller.yaw.mode", "one of"),
+    ({"controller.adaptive": "yes"}, "controller.adaptive", "true or false"),
+]
+
+PLANT_CASES = [
+    ({"mass_kg": -0.2}, "mass_kg", "(0, 10000] kg"),
+    ({"mass_kg": _DELETE}, "mass_kg", "is required"),
+    ({"j_kg_m2": [1e-3, 1e-3]}, "j_kg_m2", "a list of 3 numbers"),
+    ({"masss_kg": 0.2}, "masss_kg", "did you mean 'mass_kg'"),
+    ({"physics_rate_hz": 0}, "physics_rate_hz", "[10, 100000] Hz"),
+    ({"actuators.motor_tau_s": -0.01}, "actuators.motor_tau_s", "[0, 1] s"),
+    ({"actuators.thrust_min_n": 5.0, "actuators.thrust_max_n": 4.0}, "actuators.thrust_min_n",
+     "must be <"),
+    ({"events": [{"t_s": 5.0}]}, "events[0]", "exactly one of"),
+    ({"events": [{"t_s": 5.0, "mass_kg": -1}]}, "events[0].mass_kg", "(0, 10000] kg"),
+    ({"events": [{"t_s": 5.0, "gust_m_s2": [1, 0, 0]}]}, "events[0].duration_s", "is required"),
+    ({"initial.euler_rad": [0, 0, 7]}, "initial.euler_rad[2]", "rad"),
+]
+
+
+@pytest.mark.parametrize(("edits", "key", "why"), MISSION_CASES)
+def test_bad_mission(tmp_path: Path, edits: dict, key: str, why: str) -> None:
+    f = tmp_path / "bad_mission.yaml"
+    f.write_text(yaml.safe_dump(_edit(MISSION, edits)))
+    with pytest.raises(ConfigError) as ei:
+        load_mission(f)
+    msg = str(ei.value)
+    assert str(f) in msg and f"{key} = " in msg and why in msg, msg
+
+
+@pytest.mark.parametrize(("edits", "key", "why"), PLANT_CASES)
+def test_bad_plant(tmp_path: Path, edits: dict, key: str, why: str) -> None:
+    f = tmp_path / "bad_plant.yaml"
+    f.write_text(yaml.safe_dump(_edit(PLANT, edits)))
+    with pytest.raises(ConfigError) as ei:
+        load_plant(f)
+    msg = str(ei.value)
+    assert str(f) in msg and f"{key} = " in msg and why in msg, msg
+
+
+def test_yaml_syntax_error_names_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    f = tmp_path / "broken.yaml"
+    f.write_text("name: x\ncontroller: {k1: [1, 2\n")
+    rc = main(["simulate", str(f), "--plant", str(PLANT), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "broken.yaml" in err and "not valid YAML" in err and "line" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    rc = main(["simulate", str(tmp_path / "nope.yaml"), "--plant", str(PLANT), "--out",
+               str(tmp_path / "o")])
+    assert rc == 2 and "file not found" in capsys.readouterr().err
+
+
+def test_cli_exit_code_2_without_traceback(tmp_path: Path) -> None:
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(_edit(MISSION, {"controller.delta": 0.9})))
+    p = subprocess.run([sys.executable, "-m", "offboard.cli", "simulate", str(f), "--plant",
+                        str(PLANT), "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    assert "controller.delta = 0.9" in p.stderr and "zeta * sigma_max = 0.75" in p.stderr
+
+
+def test_bundled_configs_all_load() -> None:
+    for f in sorted((CONFIGS / "missions").glob("*.yaml")):
+        load_mission(f)
+    for f in sorted((CONFIGS / "plants").glob("*.yaml")):
+        load_plant(f)
+
+
+def test_simulate_cli_writes_log_and_summary(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    f = tmp_path / "short.yaml"
+    f.write_text(yaml.safe_dump(_edit(MISSION, {"duration_s": 12.0, "controller.rate_hz": 250})))
+    p = subprocess.run([sys.executable, "-m", "offboard.cli", "simulate", str(f), "--plant",
+                        str(CONFIGS / "plants" / "paper_cargo.yaml"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    import json
+
+    from offboard.log import read_csv
+
+    cols = read_csv(out / "flight.csv")
+    for c in ("t_s", "x_m", "y_m", "z_m", "xd_m", "yd_m", "zd_m", "err_m", "thrust_n",
+              "m_hat_kg", "m_true_kg"):
+        assert c in cols and len(cols[c]) == 12 * 250 + 1
+    s = json.loads((out / "summary.json").read_text())
+    for k in ("duration_s", "controller_rate_hz", "output", "ss_mean_err_m", "ss_max_err_m",
+              "max_err_m", "t_conv_s", "max_thrust_n", "min_thrust_n", "thrust_bound_paper_n",
+              "thrust_bound_rigorous_n", "thrust_clips", "m_hat_final_kg", "m_true_final_kg",
+              "exit_reason"):
+        assert k in s
+    assert s["controller_rate_hz"] == 250 and s["output"] == "torque"
+    assert s["exit_reason"] == "completed"
