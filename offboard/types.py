@@ -6,12 +6,14 @@ its equations map onto these types without sign changes. ``rot_body_to_ned``
 is the paper's ``R`` (body to inertial), stored row-major as 9 floats.
 
 Vectors are plain tuples of floats: the control tick runs on them without
-numpy (a numpy call on a 3-vector costs about 1 us).
+numpy (a numpy call on a 3-vector costs about 1 us). The records are
+``NamedTuple``s: immutable and typed like frozen dataclasses, but built in a
+fraction of the time, which matters on a tick budget of a few microseconds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]
@@ -20,8 +22,7 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 IDENTITY3: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleState:
+class VehicleState(NamedTuple):
     """Rigid-body state as the controller sees it (eqs. 1-2)."""
 
     t_s: float
@@ -31,8 +32,7 @@ class VehicleState:
     omega_frd_rad_s: Vec3
 
 
-@dataclass(frozen=True, slots=True)
-class Reference:
+class Reference(NamedTuple):
     """Flat outputs of a smooth trajectory (Definition 1: C4, bounded derivatives)."""
 
     t_s: float
@@ -45,16 +45,14 @@ class Reference:
     yaw_rate_rad_s: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class TorqueCommand:
+class TorqueCommand(NamedTuple):
     """Collective thrust along -z_body and body torques (eqs. 13, 18)."""
 
     thrust_n: float
     torque_frd_nm: Vec3
 
 
-@dataclass(frozen=True, slots=True)
-class RateCommand:
+class RateCommand(NamedTuple):
     """Collective thrust and body-rate setpoint (the SET_ATTITUDE_TARGET payload)."""
 
     thrust_n: float

@@ -99,19 +99,54 @@ def derivative(
 def rk4_step(
     s: State, dt: float, thrust_n: float, tau: Vec3, mass_kg: float, j: Vec3, b: Vec3, g: float
 ) -> State:
-    """One classical RK4 step of (1)-(2) with inputs held, then re-orthonormalise R."""
-    k1 = derivative(s, thrust_n, tau, mass_kg, j, b, g)
+    """One classical RK4 step of (1)-(2) with inputs held, then re-orthonormalise R.
+
+    Unrolled on plain floats (the same arithmetic as :func:`derivative`); the
+    position needs no stage evaluation of its own since ``p' = v``.
+    """
+    (px, py, pz, vx, vy, vz, a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3) = s
+    t1, t2, t3 = tau
+    j1, j2, j3 = j
+    bx, by, bz = b
+    k = -thrust_n / mass_kg
+    gz = g + bz
+    i1, i2, i3 = 1.0 / j1, 1.0 / j2, 1.0 / j3
+    e1, e2, e3 = j3 - j2, j1 - j3, j2 - j1
+
+    def f(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, c0: float,
+          c1: float, c2: float, w1: float, w2: float, w3: float) -> tuple[float, ...]:
+        return (
+            k * a2 + bx, k * b2 + by, k * c2 + gz,
+            a1 * w3 - a2 * w2, a2 * w1 - a0 * w3, a0 * w2 - a1 * w1,
+            b1 * w3 - b2 * w2, b2 * w1 - b0 * w3, b0 * w2 - b1 * w1,
+            c1 * w3 - c2 * w2, c2 * w1 - c0 * w3, c0 * w2 - c1 * w1,
+            (t1 - e1 * w2 * w3) * i1, (t2 - e2 * w1 * w3) * i2, (t3 - e3 * w1 * w2) * i3,
+        )
+
     h = 0.5 * dt
-    s2 = tuple([x + h * k for x, k in zip(s, k1)])
-    k2 = derivative(s2, thrust_n, tau, mass_kg, j, b, g)
-    s3 = tuple([x + h * k for x, k in zip(s, k2)])
-    k3 = derivative(s3, thrust_n, tau, mass_kg, j, b, g)
-    s4 = tuple([x + dt * k for x, k in zip(s, k3)])
-    k4 = derivative(s4, thrust_n, tau, mass_kg, j, b, g)
+    d1 = f(a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3)
+    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d1
+    vx2, vy2, vz2 = vx + h * va, vy + h * vb, vz + h * vc
+    d2 = f(a0 + h * q0, a1 + h * q1, a2 + h * q2, b0 + h * q3, b1 + h * q4, b2 + h * q5,
+           c0 + h * q6, c1 + h * q7, c2 + h * q8, w1 + h * o1, w2 + h * o2, w3 + h * o3)
+    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d2
+    vx3, vy3, vz3 = vx + h * va, vy + h * vb, vz + h * vc
+    d3 = f(a0 + h * q0, a1 + h * q1, a2 + h * q2, b0 + h * q3, b1 + h * q4, b2 + h * q5,
+           c0 + h * q6, c1 + h * q7, c2 + h * q8, w1 + h * o1, w2 + h * o2, w3 + h * o3)
+    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d3
+    vx4, vy4, vz4 = vx + dt * va, vy + dt * vb, vz + dt * vc
+    d4 = f(a0 + dt * q0, a1 + dt * q1, a2 + dt * q2, b0 + dt * q3, b1 + dt * q4, b2 + dt * q5,
+           c0 + dt * q6, c1 + dt * q7, c2 + dt * q8, w1 + dt * o1, w2 + dt * o2, w3 + dt * o3)
     c = dt / 6.0
-    out = [x + c * (a + 2.0 * bb + 2.0 * cc + d) for x, a, bb, cc, d in zip(s, k1, k2, k3, k4)]
-    out[6:15] = orthonormalize(out[6:15])
-    return tuple(out)
+    rest = [x + c * (p1 + 2.0 * (p2 + p3) + p4) for x, p1, p2, p3, p4 in
+            zip((vx, vy, vz, a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3), d1, d2, d3, d4)]
+    rot = orthonormalize(rest[3:12])
+    return (
+        px + c * (vx + 2.0 * (vx2 + vx3) + vx4),
+        py + c * (vy + 2.0 * (vy2 + vy3) + vy4),
+        pz + c * (vz + 2.0 * (vz2 + vz3) + vz4),
+        rest[0], rest[1], rest[2], *rot, rest[12], rest[13], rest[14],
+    )
 
 
 def orthonormalize(r: list[float] | Mat3) -> list[float]:
@@ -202,7 +237,8 @@ class Plant:
 
     def step(self, thrust_cmd_n: float, torque_cmd_nm: Vec3, dt_s: float) -> None:
         """Advance by ``dt_s`` with the command held (zero-order hold)."""
-        self._apply_events()
+        if self._events and self._events[0].t_s <= self.t_s + 1e-12:
+            self._apply_events()
         p = self.params
         tau = p.motor_tau_s
         if tau > 0.0:
@@ -212,44 +248,47 @@ class Plant:
             thrust = thrust_cmd_n + (t0 - thrust_cmd_n) * mean_w
             self.thrust_act_n = thrust_cmd_n + (t0 - thrust_cmd_n) * e
             q = self.torque_act_nm
-            torque = tuple(c + (q0 - c) * mean_w for c, q0 in zip(torque_cmd_nm, q))
-            self.torque_act_nm = tuple(c + (q0 - c) * e for c, q0 in zip(torque_cmd_nm, q))
+            torque = tuple([c + (q0 - c) * mean_w for c, q0 in zip(torque_cmd_nm, q)])
+            self.torque_act_nm = tuple([c + (q0 - c) * e for c, q0 in zip(torque_cmd_nm, q)])
         else:
             thrust = thrust_cmd_n
             torque = torque_cmd_nm
             self.thrust_act_n = thrust
-            self.torque_act_nm = tuple(torque)
+            self.torque_act_nm = torque
         if thrust > p.thrust_max_n or thrust < p.thrust_min_n:
             self.thrust_clips += 1
             thrust = min(max(thrust, p.thrust_min_n), p.thrust_max_n)
         tm = p.torque_max_nm
-        torque = (
-            min(max(torque[0], -tm[0]), tm[0]),
-            min(max(torque[1], -tm[1]), tm[1]),
-            min(max(torque[2], -tm[2]), tm[2]),
-        )
-        b = self.disturbance()
-        if p.ground and self.on_ground:
-            # Resting on the ground: it pushes back until thrust lifts the weight.
-            lift = thrust * self.s[14] / self.mass_kg - p.g_m_s2 - b[2]  # upward accel
-            if lift <= 0.0:
-                s = list(self.s)
-                s[3:6] = [0.0, 0.0, 0.0]
-                s[15:18] = [0.0, 0.0, 0.0]
-                s[2] = p.ground_z_m
-                self.s = tuple(s)
-                self.t_s += dt_s
-                return
-            self.on_ground = False
-        self.s = rk4_step(self.s, dt_s, thrust, torque, self.mass_kg, self.j_kg_m2, b, p.g_m_s2)
-        if p.ground and self.s[2] >= p.ground_z_m:
-            s = list(self.s)
-            s[2] = p.ground_z_m
-            s[3:6] = [0.0, 0.0, 0.0]
-            s[15:18] = [0.0, 0.0, 0.0]
-            self.s = tuple(s)
-            self.on_ground = True
+        tx, ty, tz = torque
+        if not (-tm[0] <= tx <= tm[0] and -tm[1] <= ty <= tm[1] and -tm[2] <= tz <= tm[2]):
+            torque = (min(max(tx, -tm[0]), tm[0]), min(max(ty, -tm[1]), tm[1]),
+                      min(max(tz, -tm[2]), tm[2]))
+        b = self.disturbance() if self._gusts else self.b_v_m_s2
+        if p.ground:
+            if self.on_ground:
+                # Resting on the ground: it pushes back until thrust lifts the weight.
+                lift = thrust * self.s[14] / self.mass_kg - p.g_m_s2 - b[2]  # upward accel
+                if lift <= 0.0:
+                    self._rest_on_ground()
+                    self.t_s += dt_s
+                    return
+                self.on_ground = False
+            self.s = rk4_step(self.s, dt_s, thrust, torque, self.mass_kg, self.j_kg_m2, b,
+                              p.g_m_s2)
+            if self.s[2] >= p.ground_z_m:
+                self._rest_on_ground()
+                self.on_ground = True
+        else:
+            self.s = rk4_step(self.s, dt_s, thrust, torque, self.mass_kg, self.j_kg_m2, b,
+                              p.g_m_s2)
         self.t_s += dt_s
+
+    def _rest_on_ground(self) -> None:
+        s = list(self.s)
+        s[2] = self.params.ground_z_m
+        s[3:6] = [0.0, 0.0, 0.0]
+        s[15:18] = [0.0, 0.0, 0.0]
+        self.s = tuple(s)
 
     def vehicle_state(self) -> VehicleState:
         """The true state as a controller-facing value."""

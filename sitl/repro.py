@@ -194,7 +194,7 @@ def report(s: dict[str, Any]) -> str:
         + ", ".join(f"{p['end_mean_err_m']:.3f} m (m = {p['m_true_kg']:.2f})" for p in pb)
         + f"; final {cb['ss_max_err_m']:.2f} m | {yes(base_diverges)} |",
         f"| Theorem 2: dV/dt = (23) | max residual {s['lyapunov_residual_max']:.3g} against "
-        f"max abs (23) = {s["lyapunov_rhs_max"]:.3g} (relative {rel:.2e}), continuous-time "
+        f"max abs (23) = {s['lyapunov_rhs_max']:.3g} (relative {rel:.2e}), continuous-time "
         f"loop, first {s['lyapunov_window_s']:g} s of case i | {yes(rel <= 1e-3)} |",
         "",
         "## Figures",

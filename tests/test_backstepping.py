@@ -118,7 +118,7 @@ def test_identity_detects_the_printed_sign_of_21() -> None:
     truth = PlantTruth(0.2, (6.5e-4, 6.5e-4, 1.3e-3), (0.1, 0.2, 0.3))
     x = [0.3, -0.2, -1.0, 0.5, 0.2, -0.1, *quat_to_rot((0.98, 0.1, -0.15, 0.05)), 0.4, -0.3, 0.0]
     est = (5.0, 0.0, 0.0, 0.0, 5.0, 0.5, -0.4, 0.3, -1538.0, 1538.0)
-    cmd, ed, status = ctrl.evaluate(_vstate(1.0, x), TRAJ.update(1.0), est)
+    _, ed, _ = ctrl.evaluate(_vstate(1.0, x), TRAJ.update(1.0), est)
     wrong = ctrl.lyapunov_est_rate(est, ed, truth)
     right = BacksteppingController(PAPER).lyapunov_est_rate(
         est, (*ed[:5], -ed[5], -ed[6], -ed[7], *ed[8:]), truth)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from offboard.control.saturation import Projection
 from offboard.types import RateCommand, Reference, TorqueCommand, Vec3, VehicleState
@@ -132,7 +133,8 @@ class ControllerParams:
         """A bound that holds: ``(||g u3 - pd''|| + sqrt3 (bbar + eps_b + (k2+1) sigma_max))
         / (1/m_max - eps_Delta)``; see the notes on (28)."""
         s3 = math.sqrt(3.0)
-        num = gu3_minus_acc_2 + s3 * (self.bbar_m_s2 + self.eps_b + (self.k2 + 1.0) * self.sigma_max)
+        smax = self.sigma_max
+        num = gu3_minus_acc_2 + s3 * (self.bbar_m_s2 + self.eps_b + (self.k2 + 1.0) * smax)
         return num / (1.0 / self.m_max_kg - self.eps_delta)
 
     def sampling_delta_min(self, rate_hz: float) -> float:
@@ -149,9 +151,12 @@ class PlantTruth:
     b_v_m_s2: Vec3
 
 
-@dataclass(frozen=True, slots=True)
-class ControllerStatus:
-    """What one tick exposes: errors, estimates, bounds and Lyapunov terms."""
+class ControllerStatus(NamedTuple):
+    """What one tick exposes: errors, estimates, bounds and Lyapunov terms.
+
+    ``vdot_rhs`` is the right-hand side of (23) at this instant; ``V`` is set
+    only when the controller was given the plant's truth (simulation).
+    """
 
     z1: Vec3
     z2: Vec3
@@ -187,6 +192,7 @@ class BacksteppingController:
     _pb: Projection = field(init=False, repr=False)
     _pbeta: tuple[Projection, Projection] = field(init=False, repr=False)
     _bias_m: float = field(init=False, repr=False)
+    _c: tuple = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.est = self.params.initial_estimates()
@@ -194,6 +200,20 @@ class BacksteppingController:
         self._pb = self.params.proj_b()
         self._pbeta = self.params.proj_beta()
         self._bias_m = self.params.steady_offset_m() if self.params.bias_compensation else 0.0
+        p = self.params
+        smax = p.sigma_max
+        s3 = math.sqrt(3.0)
+        self._c = (
+            p.k1, p.k2, p.k3, p.zeta, smax, p.delta, p.g_m_s2, *p.lambda1, *p.lambda2,
+            p.gamma1, p.gamma2, *p.gamma_beta, p.output == "torque", p.tau_ff_s,
+            p.rate_clip_rad_s, p.yaw_mode,
+            self._pb.lower, self._pb.upper, self._pd.lower, self._pd.upper,
+            self._pbeta[0].lower, self._pbeta[0].upper, self._pbeta[1].lower,
+            self._pbeta[1].upper,
+            p.m_max_kg, p.bbar_m_s2 + p.k2 * smax + smax,
+            s3 * (p.bbar_m_s2 + p.eps_b + (p.k2 + 1.0) * smax),
+            1.0 / (1.0 / p.m_max_kg - p.eps_delta),
+        )
 
     def reset(self) -> None:
         """Back to the initial estimates."""
@@ -206,32 +226,20 @@ class BacksteppingController:
         """One controller tick: command from the current estimates, then Euler update."""
         cmd, est_dot, status = self.evaluate(state, ref, self.est)
         if self.params.adaptive:
-            e = self.est
-            self.est = (
-                e[0] + dt_s * est_dot[0],
-                e[1] + dt_s * est_dot[1],
-                e[2] + dt_s * est_dot[2],
-                e[3] + dt_s * est_dot[3],
-                e[4] + dt_s * est_dot[4],
-                e[5] + dt_s * est_dot[5],
-                e[6] + dt_s * est_dot[6],
-                e[7] + dt_s * est_dot[7],
-                e[8] + dt_s * est_dot[8],
-                e[9] + dt_s * est_dot[9],
-            )
+            e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = self.est
+            f0, f1, f2, f3, f4, f5, f6, f7, f8, f9 = est_dot
+            self.est = (e0 + dt_s * f0, e1 + dt_s * f1, e2 + dt_s * f2, e3 + dt_s * f3,
+                        e4 + dt_s * f4, e5 + dt_s * f5, e6 + dt_s * f6, e7 + dt_s * f7,
+                        e8 + dt_s * f8, e9 + dt_s * f9)
         return cmd, status
 
     def evaluate(
         self, state: VehicleState, ref: Reference, est: Estimates
     ) -> tuple[TorqueCommand | RateCommand, Estimates, ControllerStatus]:
         """The control law and the estimator derivatives at one instant (no mutation)."""
-        p = self.params
-        k1 = p.k1
-        k2 = p.k2
-        zeta = p.zeta
-        smax = p.sigma_max
-        dl = p.delta
-        g = p.g_m_s2
+        (k1, k2, k3, zeta, smax, dl, g, l1x, l1y, l1z, l2x, l2y, l2z, gam1, gam2, gb1, gb2,
+         torque_out, ff, clip, yaw_mode, blo, bhi, dlo, dhi, e1lo, e1hi, e2lo, e2hi,
+         m_max, paper_c, rig_c, rig_k) = self._c
         tanh = math.tanh
 
         px, py, pz = state.pos_ned_m
@@ -280,10 +288,11 @@ class BacksteppingController:
         q2y = smax * (1.0 - t2y * t2y)
         q2z = smax * (1.0 - t2z * t2z)
 
+        # projections: identity inside the bounds (fast path), hbar outside
         pb = self._pb
-        h1x = pb.value(b1x)
-        h1y = pb.value(b1y)
-        h1z = pb.value(b1z)
+        h1x = b1x if blo <= b1x <= bhi else pb.value(b1x)
+        h1y = b1y if blo <= b1y <= bhi else pb.value(b1y)
+        h1z = b1z if blo <= b1z <= bhi else pb.value(b1z)
 
         # a and n = R^T a (note 2)
         ax = h1x - adx + k2 * s2x + s0x
@@ -294,12 +303,11 @@ class BacksteppingController:
         n3 = r02 * ax + r12 * ay + r22 * az
 
         pd = self._pd
-        hd1 = pd.value(d1)
+        hd1 = d1 if dlo <= d1 <= dhi else pd.value(d1)
         thrust = n3 / hd1  # (13)
 
         # (14), (15)
-        l1x, l1y, l1z = p.lambda1
-        d1_dot = -p.gamma1 * thrust * (z20x * r02 + z20y * r12 + z20z * r22)
+        d1_dot = -gam1 * thrust * (z20x * r02 + z20y * r12 + z20z * r22)
         b1x_dot = l1x * z20x
         b1y_dot = l1y * z20y
         b1z_dot = l1z * z20z
@@ -309,10 +317,10 @@ class BacksteppingController:
         z3b = n2 + dl * w1
 
         # note 6: estimated z2', z0'
-        hd2 = pd.value(d2)
-        h2x = pb.value(b2x)
-        h2y = pb.value(b2y)
-        h2z = pb.value(b2z)
+        hd2 = d2 if dlo <= d2 <= dhi else pd.value(d2)
+        h2x = b2x if blo <= b2x <= bhi else pb.value(b2x)
+        h2y = b2y if blo <= b2y <= bhi else pb.value(b2y)
+        h2z = b2z if blo <= b2z <= bhi else pb.value(b2z)
         tr2 = hd2 * thrust
         # R S(delta) w = delta (-w2 col1 + w1 col2)
         rsx = dl * (-w2 * r00 + w1 * r01)
@@ -327,19 +335,20 @@ class BacksteppingController:
 
         # note 5/8: Phi = -w x n + R^T (dhbar(b1) - pd''' + k2 D20 zh2 + D0 (1 + zeta k2 D20) zh0),
         # and z20 folded in for the torque law: R^T (... + z20)
-        ux = pb.deriv(b1x) * b1x_dot - jdx + k2 * q2x * zh2x + q0x * (1.0 + zeta * k2 * q2x) * zh0x
-        uy = pb.deriv(b1y) * b1y_dot - jdy + k2 * q2y * zh2y + q0y * (1.0 + zeta * k2 * q2y) * zh0y
-        uz = pb.deriv(b1z) * b1z_dot - jdz + k2 * q2z * zh2z + q0z * (1.0 + zeta * k2 * q2z) * zh0z
+        ux = (b1x_dot if blo <= b1x <= bhi else pb.deriv(b1x) * b1x_dot) - jdx
+        ux += k2 * q2x * zh2x + q0x * (1.0 + zeta * k2 * q2x) * zh0x
+        uy = (b1y_dot if blo <= b1y <= bhi else pb.deriv(b1y) * b1y_dot) - jdy
+        uy += k2 * q2y * zh2y + q0y * (1.0 + zeta * k2 * q2y) * zh0y
+        uz = (b1z_dot if blo <= b1z <= bhi else pb.deriv(b1z) * b1z_dot) - jdz
+        uz += k2 * q2z * zh2z + q0z * (1.0 + zeta * k2 * q2z) * zh0z
         phi1 = -(w2 * n3 - w3 * n2) + r00 * ux + r10 * uy + r20 * uz
         phi2 = -(w3 * n1 - w1 * n3) + r01 * ux + r11 * uy + r21 * uz
         rz1 = r00 * z20x + r10 * z20y + r20 * z20z  # (R^T z20)_1
         rz2 = r01 * z20x + r11 * z20y + r21 * z20z
 
         # (22)
-        pbeta1, pbeta2 = self._pbeta
-        hbe1 = pbeta1.value(be1)
-        hbe2 = pbeta2.value(be2)
-        k3 = p.k3
+        hbe1 = be1 if e1lo <= be1 <= e1hi else self._pbeta[0].value(be1)
+        hbe2 = be2 if e2lo <= be2 <= e2hi else self._pbeta[1].value(be2)
         sz3a = smax * tanh(z3a)
         sz3b = smax * tanh(z3b)
         tau_d1 = -(phi1 + k3 * sz3a + rz1) / (dl * hbe1)
@@ -356,26 +365,25 @@ class BacksteppingController:
         cuz = cz * r22
         ob1 = r00 * cux + r10 * cuy + r20 * cuz
         ob2 = r01 * cux + r11 * cuy + r21 * cuz
-        d2_dot = -p.gamma2 * thrust * (z3a * ob1 + z3b * ob2)
+        d2_dot = -gam2 * thrust * (z3a * ob1 + z3b * ob2)
         # (21), corrected sign: b2' = +Lambda2 B^T Omega^T z3 = Lambda2 c (R [z3a, z3b, 0])
-        l2x, l2y, l2z = p.lambda2
         b2x_dot = l2x * cx * (r00 * z3a + r01 * z3b)
         b2y_dot = l2y * cy * (r10 * z3a + r11 * z3b)
         b2z_dot = l2z * cz * (r20 * z3a + r21 * z3b)
 
         # yaw (the paper leaves tau3 = 0 and heading uncontrolled)
-        mode = p.yaw_mode
         yaw_cmd = 0.0
-        if mode != "none":
+        if yaw_mode != "none":
+            p = self.params
             yaw = math.atan2(r10, r00)
-            if mode == "hold":
+            if yaw_mode == "hold":
                 if self.yaw_hold_rad is None:
                     self.yaw_hold_rad = yaw
                 yaw_ref, yaw_rate_ref = self.yaw_hold_rad, 0.0
             else:
                 yaw_ref, yaw_rate_ref = ref.yaw_rad, ref.yaw_rate_rad_s
             err = math.remainder(yaw - yaw_ref, 2.0 * math.pi)
-            if p.output == "rate":
+            if not torque_out:
                 yaw_cmd = yaw_rate_ref - p.yaw_kp * err
             else:
                 yaw_cmd = p.j_nominal_kg_m2[2] * (
@@ -383,18 +391,15 @@ class BacksteppingController:
                 )
 
         cmd: TorqueCommand | RateCommand
-        if p.output == "torque":
-            gb1, gb2 = p.gamma_beta
+        if torque_out:
             be1_dot = gb1 * dl * tau_d1 * z3a  # (19), elementwise
             be2_dot = gb2 * dl * tau_d2 * z3b
             cmd = TorqueCommand(thrust, (tau_d2, tau_d1, yaw_cmd))  # (18)
         else:
             be1_dot = 0.0  # no torque is applied: nothing to learn inertia from
             be2_dot = 0.0
-            ff = p.tau_ff_s
             wx_cmd = (-n2 - ff * phi2) / dl
             wy_cmd = (n1 + ff * phi1) / dl
-            clip = p.rate_clip_rad_s
             if clip is not None:
                 wx_cmd = clip if wx_cmd > clip else (-clip if wx_cmd < -clip else wx_cmd)
                 wy_cmd = clip if wy_cmd > clip else (-clip if wy_cmd < -clip else wy_cmd)
@@ -426,8 +431,8 @@ class BacksteppingController:
             b2_hat_m_s2=(h2x, h2y, h2z),
             j_hat_kg_m2=(1.0 / hbe2, -1.0 / hbe1),
             thrust_n=thrust,
-            thrust_bound_paper_n=p.thrust_bound_paper_n(inf_n),
-            thrust_bound_rigorous_n=p.thrust_bound_rigorous_n(two_n),
+            thrust_bound_paper_n=m_max * (inf_n + paper_c),  # (28)
+            thrust_bound_rigorous_n=(two_n + rig_c) * rig_k,
             vdot_rhs=vdot_rhs,
             V=None if self.truth is None else self.lyapunov(state, ref, est, self.truth),
         )
