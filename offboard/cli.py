@@ -91,6 +91,68 @@ def cmd_repro(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _configs_dir() -> Path:
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+def cmd_sitl(a: argparse.Namespace) -> int:
+    """The bundled SITL: an emulated PX4 / ArduPilot on MAVLink around the plant."""
+    _need_sitl()
+    from sitl.dynamics import Plant
+    from sitl.plantconfig import autopilot_config, load_plant
+    from sitl.server import Noise, ServerOptions, SitlServer, serve
+
+    plant_cfg = load_plant(a.plant)
+    ap_cfg = autopilot_config(plant_cfg, a.autopilot)
+    raw = plant_cfg.raw
+    nz = raw["noise"]
+    bind = None if a.bind in (None, "", "none") else a.bind
+    if not a.connect.startswith("udpout:"):
+        bind = None
+    opts = ServerOptions(
+        url=a.connect, bind=bind, gcs_url=a.gcs, lockstep=a.lockstep,
+        lockstep_timeout_s=a.lockstep_timeout, speed=a.speed, duration_s=a.duration,
+        truth_log=a.log or raw["truth_log"]["path"], truth_rate_hz=raw["truth_log"]["rate_hz"],
+        physics_rate_hz=plant_cfg.physics_rate_hz,
+        noise=Noise(nz["seed"], nz["pos_m"], nz["vel_m_s"], nz["att_rad"], nz["rate_rad_s"]),
+        signing_key=_read_key(a.signing_key_file) if a.signing_key_file else None,
+        quiet=a.quiet,
+    )
+    params = plant_cfg.params
+    if not params.ground:
+        from dataclasses import replace
+
+        params = replace(params, ground=True)
+    plant = Plant(params, s=plant_cfg.initial_state)
+    try:
+        server = SitlServer(plant, ap_cfg, opts)
+    except OSError as exc:
+        print(f"error: cannot open {a.connect}"
+              f"{' (bind ' + bind + ')' if bind else ''}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return EXIT_CONFIG
+    serve(server)
+    return EXIT_OK
+
+
+def _read_key(path: str) -> bytes:
+    """A MAVLink 2 signing key file: 32 raw bytes, or 64 hex characters."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(path, "<file>", path, f"cannot be read ({exc.strerror})") from None
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(data) == 32:
+        return data
+    raise ConfigError(path, "<signing key>", f"{len(data)} bytes",
+                      "must be 32 raw bytes or 64 hex characters")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="offboard", description=__doc__)
@@ -109,6 +171,29 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("repro", help="reproduce the paper's Sec. V with figures and a report")
     r.add_argument("--out", default="out/repro", help="output directory")
     r.set_defaults(func=cmd_repro)
+
+    q = sub.add_parser("sitl", help="run the bundled SITL: an emulated autopilot on MAVLink")
+    q.add_argument("--plant", default=str(_configs_dir() / "plants" / "demo.yaml"),
+                   help="plant YAML (default: configs/plants/demo.yaml)")
+    q.add_argument("--connect", default="udpout:127.0.0.1:14540",
+                   help="pymavlink URL of the companion link (default udpout:127.0.0.1:14540)")
+    q.add_argument("--bind", default="127.0.0.1:14580",
+                   help="source address for a udpout link (default 127.0.0.1:14580; 'none')")
+    q.add_argument("--gcs", default=None, help="second stream for a ground station, "
+                   "e.g. udpout:127.0.0.1:14550")
+    tm = q.add_mutually_exclusive_group()
+    tm.add_argument("--lockstep", action="store_true",
+                    help="advance only after the companion answers each state")
+    tm.add_argument("--speed", type=float, default=1.0, help="real-time factor (default 1)")
+    q.add_argument("--lockstep-timeout", type=float, default=0.5,
+                   help="wall seconds to wait for an answer in lockstep (default 0.5)")
+    q.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
+                   help="dialect (default: the plant's autopilot.dialect)")
+    q.add_argument("--log", default=None, help="truth log CSV (true state and mass)")
+    q.add_argument("--duration", type=float, default=None, help="stop after this sim time (s)")
+    q.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
+    q.add_argument("--quiet", action="store_true", help="no status lines on stderr")
+    q.set_defaults(func=cmd_sitl)
     return p
 
 

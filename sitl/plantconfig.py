@@ -37,6 +37,27 @@ PLANT_SCHEMA: Schema = {
         "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True),
         "thrust_min_n": _f(None, -1e5, 1e5, unit="N", nullable=True),
         "torque_max_nm": _v3(None, 0.0, 1e4, lo_open=True, unit="N m", nullable=True),
+        "thrust_curve": {
+            "kind": Spec("str", "linear", choices=("linear", "quadratic")),
+            "quad_a": _f(1.0, 0.0, 1.0),
+        },
+    },
+    "autopilot": {
+        "dialect": Spec("str", "px4", choices=("px4", "ardupilot")),
+        "version": Spec("str", None, nullable=True, doc="e.g. 1.13.3; default per dialect"),
+        "hover_mass_kg": _f(None, 0.0, 1e4, lo_open=True, unit="kg", nullable=True),
+        "params": Spec("any", {}),
+    },
+    "noise": {
+        "seed": Spec("int", 0, 0, 2**31 - 1),
+        "pos_m": _f(0.0, 0.0, 10.0, unit="m"),
+        "vel_m_s": _f(0.0, 0.0, 10.0, unit="m/s"),
+        "att_rad": _f(0.0, 0.0, 1.0, unit="rad"),
+        "rate_rad_s": _f(0.0, 0.0, 10.0, unit="rad/s"),
+    },
+    "truth_log": {
+        "path": Spec("str", None, nullable=True),
+        "rate_hz": _f(100.0, 1.0, 100000.0, unit="Hz"),
     },
     "initial": {
         "pos_ned_m": _v3((0.0, 0.0, 0.0), -1e4, 1e4, unit="m"),
@@ -122,3 +143,66 @@ def _build(d: dict[str, Any], file: str) -> PlantConfig:
 def load_plant(path: str | Path) -> PlantConfig:
     """Load and validate a plant YAML."""
     return load(path, PLANT_SCHEMA, _build)
+
+
+DIALECT_VERSIONS = {"px4": (1, 13, 3), "ardupilot": (4, 5, 0)}
+
+
+def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
+    """The SITL's :class:`sitl.autopilot.AutopilotConfig` from a plant config.
+
+    Needs finite ``actuators.thrust_max_n`` and ``actuators.torque_max_nm``: the
+    MAVLink setpoints are normalized and the SITL scales them by these maxima.
+    """
+    from offboard.thrustcurve import ThrustCurve
+    from sitl.autopilot import AutopilotConfig, param_table
+
+    d = cfg.raw
+    a = d["actuators"]
+    file = cfg.file
+    if a["thrust_max_n"] is None:
+        raise ConfigError(file, "actuators.thrust_max_n", None,
+                          "is required for the MAVLink SITL: normalized thrust is scaled by it")
+    if a["torque_max_nm"] is None:
+        raise ConfigError(file, "actuators.torque_max_nm", None,
+                          "is required for the MAVLink SITL: normalized torques are scaled by it")
+    ap = d["autopilot"]
+    dia = dialect or ap["dialect"]
+    if ap["version"] is None:
+        version = DIALECT_VERSIONS[dia]
+    else:
+        try:
+            parts = tuple(int(x) for x in ap["version"].split("."))
+            if len(parts) != 3 or not all(0 <= x < 256 for x in parts):
+                raise ValueError
+        except ValueError:
+            raise ConfigError(file, "autopilot.version", ap["version"],
+                              "must be MAJOR.MINOR.PATCH, each 0..255") from None
+        version = parts  # type: ignore[assignment]
+    params = ap["params"]
+    if not isinstance(params, dict):
+        raise ConfigError(file, "autopilot.params", params, "must be a mapping NAME: value")
+    known = {p.name: p for p in param_table(dia, cfg.rate_loop)}
+    for name, value in params.items():
+        p = known.get(name)
+        if p is None:
+            import difflib
+
+            close = difflib.get_close_matches(str(name), list(known), 1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(file, f"autopilot.params.{name}", value,
+                              f"unknown {dia} parameter{hint}")
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(
+            value) and p.lo <= value <= p.hi
+        if not ok:
+            raise ConfigError(file, f"autopilot.params.{name}", value,
+                              f"must be a number in [{p.lo:g}, {p.hi:g}] {p.unit}".rstrip())
+    tc = a["thrust_curve"]
+    return AutopilotConfig(
+        dialect=dia, version=version,  # type: ignore[arg-type]
+        thrust_curve=ThrustCurve(a["thrust_max_n"], tc["kind"], tc["quad_a"]),
+        torque_max_nm=a["torque_max_nm"],
+        hover_mass_kg=ap["hover_mass_kg"] or d["mass_kg"],
+        rate_loop=cfg.rate_loop,
+        param_overrides=tuple((k, float(v)) for k, v in params.items()),
+    )

@@ -1,0 +1,617 @@
+"""The emulated flight controller: modes, arming, offboard semantics, inner loops.
+
+Pure: no sockets, no clock. The server calls the ``handle_*`` methods with the
+sim time of arrival and ``step(dt)`` once per physics step. What it emulates,
+dialect by dialect (PX4 and ArduCopter):
+
+* **PX4.** OFFBOARD (main mode 6) is refused unless setpoints have streamed
+  at more than 2 Hz for at least 1 s. In OFFBOARD a setpoint stream lost for
+  ``COM_OF_LOSS_T`` (default 1 s) triggers the failsafe: hold (AUTO.LOITER)
+  for ``SIM_FS_HOLD_T`` s, then AUTO.LAND. SET_ATTITUDE_TARGET takes the rate
+  path only when the attitude is ignored (bit 7) and the roll and pitch rates
+  are present; otherwise the attitude path (quaternion + thrust) when the
+  attitude is present. ``thrust`` is normalized 0..1 through the plant's
+  thrust curve.
+* **ArduCopter.** GUIDED (4) and GUIDED_NOGPS (20) take SET_ATTITUDE_TARGET;
+  body rates are used only when all three are present (all-or-none), else the
+  quaternion. ``thrust`` is a climb-rate demand (0.5 = hold altitude) unless
+  GUID_OPTIONS bit 3 (value 8) makes it thrust. With no target for
+  GUID_TIMEOUT (3 s) the vehicle levels and holds its altitude.
+* **The actuator path.** SET_ACTUATOR_CONTROL_TARGET group 0 (normalized
+  roll, pitch, yaw torque in -1..1 and thrust in 0..1) drives the plant's
+  torques directly, scaled by the configured maxima. Real PX4 dropped this
+  message in 1.14; this SITL keeps it for both dialects (in their offboard
+  modes) so the paper's torque output can be flown over MAVLink.
+
+Inner loops, all at the physics rate: a PX4-like rate PID
+(:mod:`sitl.rate_loop`, integrator reset while disarmed or landed, non-finite
+output replaced by zero), a quaternion attitude P loop, and a position /
+velocity loop for the hold and land modes that work without a companion. Land
+descends at the land speed and disarms after ``COM_DISARM_LAND`` s on the
+ground.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from offboard.geometry import quat_to_rot, rot_to_quat
+from offboard.thrustcurve import ThrustCurve
+from offboard.types import Vec3
+from sitl.dynamics import Plant
+from sitl.rate_loop import RateLoop, RateLoopParams
+
+PX4 = 12
+ARDUPILOT = 3
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+FORCE_MAGIC = 21196
+
+# PX4 modes: main modes and AUTO sub modes
+PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+            7: "STABILIZED"}
+PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+PX4_OFFBOARD = (6, 0)
+PX4_HOLD = (4, 3)
+PX4_LAND = (4, 6)
+PX4_POSCTL = (3, 0)
+
+# ArduCopter mode numbers (the dialect's full list)
+AC_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
+            6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
+            15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB",
+            20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
+            25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL"}
+AC_GUIDED, AC_LAND, AC_LOITER, AC_GUIDED_NOGPS = 4, 9, 5, 20
+AC_LAND_LIKE = {6, 9, 21, 27}
+AC_OFFBOARD_LIKE = {4, 20}
+
+# SET_ATTITUDE_TARGET type_mask bits
+TM_ROLL_RATE_IGNORE, TM_PITCH_RATE_IGNORE, TM_YAW_RATE_IGNORE = 1, 2, 4
+TM_THROTTLE_IGNORE, TM_ATTITUDE_IGNORE = 64, 128
+
+# MAV_STATE, MAV_LANDED_STATE
+STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL = 3, 4, 5
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class Param:
+    """One autopilot parameter with its schema (PX4's way: default, range, unit, text)."""
+
+    name: str
+    default: float
+    lo: float
+    hi: float
+    unit: str = ""
+    doc: str = ""
+    is_int: bool = False
+
+
+def param_table(dialect: str, rl: RateLoopParams) -> list[Param]:
+    """The parameters this SITL serves over the parameter protocol."""
+    if dialect == "px4":
+        return [
+            Param("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint loss timeout"),
+            Param("SIM_FS_HOLD_T", 3.0, 0.0, 600.0, "s", "failsafe hold time before land"),
+            Param("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "auto-disarm delay after landing"),
+            Param("MPC_LAND_SPEED", 0.7, 0.1, 5.0, "m/s", "land descent speed"),
+            Param("MPC_XY_P", 0.95, 0.0, 5.0, "1/s", "position gain"),
+            Param("MPC_XY_VEL_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
+            Param("MPC_Z_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
+            Param("MPC_Z_VEL_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
+            Param("MPC_Z_VEL_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
+            Param("MPC_TILTMAX_AIR", 35.0, 5.0, 89.0, "deg", "maximum tilt in auto modes"),
+            Param("MC_ROLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
+            Param("MC_PITCH_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
+            Param("MC_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
+            *_rate_params("MC_ROLLRATE", 0, rl), *_rate_params("MC_PITCHRATE", 1, rl),
+            *_rate_params("MC_YAWRATE", 2, rl),
+        ]
+    return [
+        Param("GUID_OPTIONS", 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
+        Param("GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "guided attitude target timeout"),
+        Param("DISARM_DELAY", 2.0, 0.0, 127.0, "s", "auto-disarm delay after landing", True),
+        Param("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "land descent speed"),
+        Param("PILOT_SPEED_UP", 250.0, 50.0, 500.0, "cm/s", "climb rate at thrust 1"),
+        Param("PILOT_SPEED_DN", 150.0, 50.0, 500.0, "cm/s", "descent rate at thrust 0"),
+        Param("PSC_POSXY_P", 1.0, 0.0, 5.0, "1/s", "position gain"),
+        Param("PSC_VELXY_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
+        Param("PSC_POSZ_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
+        Param("PSC_VELZ_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
+        Param("PSC_VELZ_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
+        Param("ANGLE_MAX", 3500.0, 1000.0, 8000.0, "cdeg", "maximum lean angle"),
+        Param("ATC_ANG_RLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
+        Param("ATC_ANG_PIT_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
+        Param("ATC_ANG_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
+        *_rate_params("ATC_RAT_RLL", 0, rl), *_rate_params("ATC_RAT_PIT", 1, rl),
+        *_rate_params("ATC_RAT_YAW", 2, rl),
+    ]
+
+
+def _rate_params(prefix: str, i: int, rl: RateLoopParams) -> list[Param]:
+    if prefix.startswith("ATC"):
+        names = ("_P", "_I", "_D", "_FF", "_IMAX")
+    else:
+        names = ("_P", "_I", "_D", "_FF", "_I_LIM")
+    vals = (rl.kp[i], rl.ki[i], rl.kd[i], rl.ff[i], rl.int_lim[i])
+    his = (1e4, 1e5, 1e3, 1e3, 1e5)
+    docs = ("rate P (1/s, times J)", "rate I (1/s^2)", "rate D", "rate feed-forward",
+            "rate integrator limit (rad/s^2)")
+    return [Param(prefix + n, v, 0.0, h, "", d) for n, v, h, d in zip(names, vals, his, docs)]
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """Static autopilot settings (the tunable ones are parameters)."""
+
+    dialect: str = "px4"  # "px4" | "ardupilot"
+    version: tuple[int, int, int] = (1, 13, 3)
+    thrust_curve: ThrustCurve = field(default_factory=lambda: ThrustCurve(8.0))
+    torque_max_nm: Vec3 = (0.05, 0.05, 0.02)
+    hover_mass_kg: float = 0.2  # the autopilot's belief, for hold / land modes
+    rate_loop: RateLoopParams = field(default_factory=RateLoopParams)
+    param_overrides: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass
+class Setpoint:
+    """The last offboard setpoint, as decoded."""
+
+    kind: str  # "rates" | "attitude" | "actuator" | "climb_rates" | "climb_attitude"
+    t_s: float
+    rates: Vec3 = (0.0, 0.0, 0.0)
+    q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    thrust_n: float = 0.0
+    climb_rate_m_s: float = 0.0
+    torque_nm: Vec3 = (0.0, 0.0, 0.0)
+    yaw_rate: float | None = None
+
+
+@dataclass
+class Autopilot:
+    """An emulated PX4 / ArduCopter around a :class:`sitl.dynamics.Plant`."""
+
+    plant: Plant
+    cfg: AutopilotConfig
+    armed: bool = False
+    mode: tuple[int, int] = PX4_POSCTL
+    params: dict[str, float] = field(default_factory=dict)
+    setpoint: Setpoint | None = None
+    failsafe: str | None = None
+    messages: list[tuple[int, str]] = field(default_factory=list)  # (severity, text) to send
+    counters: dict[str, int] = field(default_factory=dict)
+    _schema: dict[str, Param] = field(default_factory=dict)
+    _rate: RateLoop = field(init=False)
+    _sp_first_t: float = -1e9
+    _sp_last_t: float = -1e9
+    _hold_pos: Vec3 | None = None
+    _hold_yaw: float = 0.0
+    _fs_t: float = 0.0
+    _ground_t: float | None = None
+    _vz_int: float = 0.0
+    _ctl: tuple[float, Vec3] = (0.0, (0.0, 0.0, 0.0))
+    _last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
+    _last_q_sp: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        d = self.cfg.dialect
+        if d not in ("px4", "ardupilot"):
+            raise ValueError(f"dialect must be px4 or ardupilot, got {d!r}")
+        self._schema = {p.name: p for p in param_table(d, self.cfg.rate_loop)}
+        self.params = {p.name: p.default for p in self._schema.values()}
+        for name, value in self.cfg.param_overrides:
+            if name not in self.params:
+                raise ValueError(f"unknown autopilot parameter {name!r}")
+            self.params[name] = float(value)
+        self._rate = RateLoop(self._rate_params())
+        self.mode = PX4_POSCTL if d == "px4" else (0, 0)  # STABILIZE for ArduCopter
+        self.counters = {"setpoints": 0, "setpoints_rejected": 0, "commands": 0}
+
+    # ------------------------------------------------------------------ identity
+    @property
+    def autopilot_id(self) -> int:
+        """MAV_AUTOPILOT of the dialect."""
+        return PX4 if self.cfg.dialect == "px4" else ARDUPILOT
+
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode: PX4 packs ``main << 16 | sub << 24``; ArduCopter its number."""
+        if self.cfg.dialect == "px4":
+            return (self.mode[0] << 16) | (self.mode[1] << 24)
+        return self.mode[0]
+
+    def base_mode(self) -> int:
+        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed."""
+        b = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            b |= 128
+        if self._category() == "offboard":
+            b |= 8  # MAV_MODE_FLAG_GUIDED_ENABLED
+        return b
+
+    def system_status(self) -> int:
+        """MAV_STATE: CRITICAL during a failsafe, ACTIVE armed, STANDBY otherwise."""
+        if self.failsafe is not None and self.armed:
+            return STATE_CRITICAL
+        return STATE_ACTIVE if self.armed else STATE_STANDBY
+
+    def mode_name(self) -> str:
+        """Human name of the current mode."""
+        if self.cfg.dialect == "px4":
+            main, sub = self.mode
+            name = PX4_MAIN.get(main, f"MAIN{main}")
+            return f"{name}.{PX4_AUTO_SUB.get(sub, sub)}" if main == 4 else name
+        return AC_MODES.get(self.mode[0], f"MODE{self.mode[0]}")
+
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
+        if self.plant.on_ground:
+            return LANDED_ON_GROUND
+        if self._category() == "land":
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    def version_int(self) -> int:
+        """AUTOPILOT_VERSION.flight_sw_version: major<<24 | minor<<16 | patch<<8 | OFFICIAL."""
+        a, b, c = self.cfg.version
+        return (a << 24) | (b << 16) | (c << 8) | 255
+
+    # ------------------------------------------------------------------ params
+    def param_list(self) -> list[tuple[str, float, bool]]:
+        """(name, value, is_int) in a stable order."""
+        return [(n, self.params[n], self._schema[n].is_int) for n in self._schema]
+
+    def param_set(self, name: str, value: float) -> bool:
+        """Set a parameter if known and in range; returns whether it changed."""
+        p = self._schema.get(name)
+        if p is None or not math.isfinite(value) or not p.lo <= value <= p.hi:
+            return False
+        self.params[name] = float(int(value)) if p.is_int else float(value)
+        if "RAT" in name:
+            self._rate.params = self._rate_params()
+        return True
+
+    def _rate_params(self) -> RateLoopParams:
+        g = self.params.get
+        if self.cfg.dialect == "px4":
+            axes = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
+            ilim = "_I_LIM"
+        else:
+            axes = ("ATC_RAT_RLL", "ATC_RAT_PIT", "ATC_RAT_YAW")
+            ilim = "_IMAX"
+
+        def v(sfx: str) -> Vec3:
+            return (g(axes[0] + sfx, 0.0), g(axes[1] + sfx, 0.0), g(axes[2] + sfx, 0.0))  # type: ignore
+
+        return RateLoopParams(kp=v("_P"), ki=v("_I"), kd=v("_D"), ff=v("_FF"), int_lim=v(ilim),
+                              j_ap_kg_m2=self.cfg.rate_loop.j_ap_kg_m2)
+
+    # ------------------------------------------------------------------ modes
+    def _category(self, mode: tuple[int, int] | None = None) -> str:
+        m = self.mode if mode is None else mode
+        if self.cfg.dialect == "px4":
+            if m == PX4_OFFBOARD:
+                return "offboard"
+            if m[0] == 4 and m[1] in (5, 6):
+                return "land"
+            return "hold"
+        if m[0] in AC_OFFBOARD_LIKE:
+            return "offboard"
+        if m[0] in AC_LAND_LIKE:
+            return "land"
+        return "hold"
+
+    def offboard_signal_ok(self, t: float) -> bool:
+        """PX4's offboard availability: > 2 Hz stream for at least 1 s."""
+        return t - self._sp_last_t <= 0.5 and self._sp_last_t - self._sp_first_t >= 1.0
+
+    def set_mode(self, t: float, mode: tuple[int, int], reason: str = "") -> int:
+        """Switch mode; returns a MAV_RESULT."""
+        d = self.cfg.dialect
+        if d == "px4":
+            main, sub = mode
+            if main not in PX4_MAIN or (main == 4 and sub not in PX4_AUTO_SUB):
+                return DENIED
+            if main != 4:
+                mode = (main, 0)
+            if mode == PX4_OFFBOARD and not self.offboard_signal_ok(t):
+                self._say(4, "Switching to Offboard is currently not available: no setpoints")
+                return TEMPORARILY_REJECTED
+        elif mode[0] not in AC_MODES:
+            return FAILED
+        else:
+            mode = (mode[0], 0)
+        if mode != self.mode:
+            self._enter(t, mode, reason)
+        return ACCEPTED
+
+    def _enter(self, t: float, mode: tuple[int, int], reason: str = "") -> None:
+        self.mode = mode
+        if self._category(mode) != "offboard":
+            s = self.plant.s
+            self._hold_pos = (s[0], s[1], s[2])
+            self._hold_yaw = math.atan2(s[9], s[6])
+            self._vz_int = 0.0
+        if self._category(mode) != "land":
+            self._ground_t = None
+        if reason != "failsafe":
+            self.failsafe = None
+        self._say(6, f"mode {self.mode_name()}" + (f" ({reason})" if reason else ""))
+
+    def _say(self, severity: int, text: str) -> None:
+        self.messages.append((severity, text[:50]))
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, t: float, arm: bool, force: bool) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM."""
+        if arm:
+            if self.armed:
+                return ACCEPTED
+            if self._category() == "offboard" and self.cfg.dialect == "px4" and not (
+                    self.offboard_signal_ok(t) or force):
+                return DENIED
+            if not self.plant.on_ground and not force and self.plant.params.ground:
+                return DENIED
+            self.armed = True
+            self._rate.reset()
+            self._vz_int = 0.0
+            self._ground_t = None
+            self._say(6, "Armed")
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if not self.plant.on_ground and self.plant.params.ground and not force:
+            self._say(4, "Disarming denied: not landed")
+            return DENIED
+        self._disarm("commanded" if not force else "forced")
+        return ACCEPTED
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self._rate.reset()
+        self.failsafe = None
+        self._say(6, f"Disarmed ({why})")
+
+    def land(self, t: float) -> int:
+        """MAV_CMD_NAV_LAND: the dialect's land mode."""
+        return self.set_mode(t, PX4_LAND if self.cfg.dialect == "px4" else (AC_LAND, 0), "land")
+
+    # ------------------------------------------------------------------ setpoints
+    def handle_attitude_target(self, t: float, type_mask: int, q: tuple[float, ...],
+                               rates: Vec3, thrust: float) -> bool:
+        """SET_ATTITUDE_TARGET; returns False (and counts it) when the message is unusable."""
+        vals = (*q, *rates, thrust)
+        if not all(math.isfinite(x) for x in vals):
+            self.counters["setpoints_rejected"] += 1
+            return False
+        if type_mask & TM_THROTTLE_IGNORE:
+            self.counters["setpoints_rejected"] += 1
+            return False
+        att_ignored = bool(type_mask & TM_ATTITUDE_IGNORE)
+        rp_present = not (type_mask & (TM_ROLL_RATE_IGNORE | TM_PITCH_RATE_IGNORE))
+        yaw_present = not (type_mask & TM_YAW_RATE_IGNORE)
+        if self.cfg.dialect == "px4":
+            if att_ignored and rp_present:
+                kind = "rates"
+            elif not att_ignored:
+                kind = "attitude"
+            else:
+                self.counters["setpoints_rejected"] += 1
+                return False
+            sp = Setpoint(kind, t, rates=(rates[0], rates[1], rates[2] if yaw_present else 0.0),
+                          q=tuple(q), thrust_n=self.cfg.thrust_curve.to_newtons(thrust),  # type: ignore
+                          yaw_rate=rates[2] if yaw_present else None)
+        else:
+            all_rates = rp_present and yaw_present
+            if all_rates:
+                kind = "rates"
+            elif not att_ignored:
+                kind = "attitude"
+            else:
+                self.counters["setpoints_rejected"] += 1
+                return False
+            as_thrust = int(self.params["GUID_OPTIONS"]) & 8
+            sp = Setpoint(kind if as_thrust else "climb_" + kind, t, rates=tuple(rates),  # type: ignore
+                          q=tuple(q), thrust_n=self.cfg.thrust_curve.to_newtons(thrust),  # type: ignore
+                          climb_rate_m_s=self._climb_rate(thrust))
+        if kind == "attitude" and sum(c * c for c in q) < 1e-6:
+            self.counters["setpoints_rejected"] += 1
+            return False
+        self._accept(t, sp)
+        return True
+
+    def _climb_rate(self, thrust: float) -> float:
+        up = self.params["PILOT_SPEED_UP"] / 100.0
+        dn = self.params["PILOT_SPEED_DN"] / 100.0
+        x = min(max(thrust, 0.0), 1.0)
+        return (x - 0.5) * 2.0 * (up if x >= 0.5 else dn)  # positive = climb
+
+    def handle_actuator_target(self, t: float, group: int, controls: tuple[float, ...]) -> bool:
+        """SET_ACTUATOR_CONTROL_TARGET group 0: normalized torques and thrust."""
+        if group != 0 or not all(math.isfinite(c) for c in controls[:4]):
+            self.counters["setpoints_rejected"] += 1
+            return False
+        tm = self.cfg.torque_max_nm
+        tq = tuple(max(-1.0, min(1.0, controls[i])) * tm[i] for i in range(3))
+        sp = Setpoint("actuator", t, thrust_n=self.cfg.thrust_curve.to_newtons(controls[3]),
+                      torque_nm=tq)  # type: ignore[arg-type]
+        self._accept(t, sp)
+        return True
+
+    def _accept(self, t: float, sp: Setpoint) -> None:
+        if t - self._sp_last_t > 0.5:
+            self._sp_first_t = t
+        self._sp_last_t = t
+        self.setpoint = sp
+        self.counters["setpoints"] += 1
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, t: float, dt: float) -> None:
+        """One physics step at sim time ``t``: failsafes, the mode's control, the plant."""
+        self._failsafes(t)
+        thrust, torque = self._control(t, dt)
+        self._ctl = (thrust, torque)
+        self.plant.step(thrust, torque, dt)
+        self._auto_disarm(t + dt)
+
+    def _failsafes(self, t: float) -> None:
+        cat = self._category()
+        if self.cfg.dialect == "px4":
+            if cat == "offboard" and self.armed and (
+                    t - self._sp_last_t > self.params["COM_OF_LOSS_T"]):
+                self.failsafe = "offboard lost"
+                self._fs_t = t
+                self._say(3, "Failsafe: offboard lost, hold then land")
+                self._enter(t, PX4_HOLD, "failsafe")
+            elif (self.failsafe == "offboard lost" and self.mode == PX4_HOLD
+                  and t - self._fs_t >= self.params["SIM_FS_HOLD_T"]):
+                self._enter(t, PX4_LAND, "failsafe")
+
+    def _auto_disarm(self, t: float) -> None:
+        if not self.armed or not self.plant.on_ground or self._category() != "land":
+            self._ground_t = None
+            return
+        if self._ground_t is None:
+            self._ground_t = t
+        delay = self.params.get("COM_DISARM_LAND", self.params.get("DISARM_DELAY", 2.0))
+        if delay >= 0 and t - self._ground_t >= delay:
+            self._disarm("landed")
+
+    def _control(self, t: float, dt: float) -> tuple[float, Vec3]:
+        s = self.plant.s
+        omega = (s[15], s[16], s[17])
+        if not self.armed:
+            self._rate.update(omega, (0.0, 0.0, 0.0), dt, active=False)
+            return 0.0, (0.0, 0.0, 0.0)
+        cat = self._category()
+        sp = self.setpoint
+        if cat == "offboard":
+            if sp is None:
+                return self._hold_control(dt, climb=None)
+            if self.cfg.dialect == "ardupilot" and t - sp.t_s > self.params["GUID_TIMEOUT"]:
+                # GUID_TIMEOUT: level, zero climb rate
+                return self._attitude_control(dt, (1.0, 0.0, 0.0, 0.0), None,
+                                              self._vertical_thrust(dt, 0.0))
+            if sp.kind == "actuator":
+                self._rate.update(omega, omega, dt, active=False)
+                return sp.thrust_n, sp.torque_nm
+            if sp.kind in ("rates", "climb_rates"):
+                thrust = sp.thrust_n if sp.kind == "rates" else self._vertical_thrust(
+                    dt, sp.climb_rate_m_s)
+                return thrust, self._rates_to_torque(omega, sp.rates, dt)
+            thrust = sp.thrust_n if sp.kind == "attitude" else self._vertical_thrust(
+                dt, sp.climb_rate_m_s)
+            return self._attitude_control(dt, sp.q, sp.yaw_rate, thrust)
+        if cat == "land":
+            speed = (self.params["MPC_LAND_SPEED"] if self.cfg.dialect == "px4"
+                     else self.params["LAND_SPEED"] / 100.0)
+            return self._hold_control(dt, climb=-speed)
+        return self._hold_control(dt, climb=None)
+
+    def _rates_to_torque(self, omega: Vec3, rate_sp: Vec3, dt: float) -> Vec3:
+        self._last_rate_sp = rate_sp
+        return self._rate.update(omega, rate_sp, dt, active=not self.plant.on_ground)
+
+    def _gains(self) -> dict[str, float]:
+        p = self.params
+        if self.cfg.dialect == "px4":
+            return {"xy_p": p["MPC_XY_P"], "xy_v": p["MPC_XY_VEL_P"], "z_p": p["MPC_Z_P"],
+                    "z_v": p["MPC_Z_VEL_P"], "z_i": p["MPC_Z_VEL_I"],
+                    "tilt": math.radians(p["MPC_TILTMAX_AIR"]),
+                    "att": (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])}
+        return {"xy_p": p["PSC_POSXY_P"], "xy_v": p["PSC_VELXY_P"], "z_p": p["PSC_POSZ_P"],
+                "z_v": p["PSC_VELZ_P"], "z_i": p["PSC_VELZ_I"],
+                "tilt": math.radians(p["ANGLE_MAX"] / 100.0),
+                "att": (p["ATC_ANG_RLL_P"], p["ATC_ANG_PIT_P"], p["ATC_ANG_YAW_P"])}
+
+    def _vertical_thrust(self, dt: float, climb_m_s: float) -> float:
+        """Thrust (N) for a climb-rate demand (positive up), level flight assumed."""
+        g = self._gains()
+        vz = self.plant.s[5]
+        e = (-climb_m_s) - vz  # NED: climb is negative vz
+        self._vz_int += g["z_i"] * e * dt
+        acc = g["z_v"] * e + self._vz_int  # NED downward acceleration demand
+        m = self.cfg.hover_mass_kg
+        r22 = max(self.plant.s[14], 0.3)
+        return max(0.0, m * (self.plant.params.g_m_s2 - acc) / r22)
+
+    def _hold_control(self, dt: float, climb: float | None) -> tuple[float, Vec3]:
+        """Position hold (climb None) or descent at ``-climb`` with horizontal hold."""
+        s = self.plant.s
+        if self._hold_pos is None:
+            self._hold_pos = (s[0], s[1], s[2])
+            self._hold_yaw = math.atan2(s[9], s[6])
+        if self.plant.on_ground and (climb is not None or self._hold_pos[2] >= s[2] - 0.05):
+            self._rate.update((s[15], s[16], s[17]), (0.0, 0.0, 0.0), dt, active=False)
+            self._vz_int = 0.0
+            return 0.0, (0.0, 0.0, 0.0)
+        g = self._gains()
+        hx, hy, hz = self._hold_pos
+        vsx = g["xy_p"] * (hx - s[0])
+        vsy = g["xy_p"] * (hy - s[1])
+        vsz = g["z_p"] * (hz - s[2]) if climb is None else -climb
+        ax = g["xy_v"] * (vsx - s[3])
+        ay = g["xy_v"] * (vsy - s[4])
+        ez = vsz - s[5]
+        self._vz_int += g["z_i"] * ez * dt
+        az = g["z_v"] * ez + self._vz_int
+        gz = self.plant.params.g_m_s2
+        # T R u3 = m (g u3 - a): body z (down) along (-ax, -ay, g - az)
+        fx, fy, fz = -ax, -ay, max(gz - az, 0.2 * gz)
+        horiz = math.hypot(fx, fy)
+        tmax = math.tan(g["tilt"])
+        if horiz > tmax * fz:
+            k = tmax * fz / horiz
+            fx, fy = fx * k, fy * k
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        thrust = self.cfg.hover_mass_kg * n
+        q_sp = _attitude_from_z(fx / n, fy / n, fz / n, self._hold_yaw)
+        return self._attitude_control(dt, q_sp, None, thrust)
+
+    def _attitude_control(self, dt: float, q_sp: tuple[float, ...], yaw_rate: float | None,
+                          thrust: float) -> tuple[float, Vec3]:
+        s = self.plant.s
+        q = rot_to_quat(tuple(s[6:15]))  # type: ignore[arg-type]
+        self._last_q_sp = tuple(q_sp)  # type: ignore[assignment]
+        # error quaternion q_e = q^-1 * q_sp
+        w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
+        w2, x2, y2, z2 = _normalize_q(q_sp)
+        ew = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+        ex = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+        ey = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+        ez = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+        sgn = 2.0 if ew >= 0.0 else -2.0
+        kr, kp, ky = self._gains()["att"]
+        rate_sp = (sgn * kr * ex, sgn * kp * ey, sgn * ky * ez + (yaw_rate or 0.0))
+        rate_sp = tuple(max(-6.0, min(6.0, r)) for r in rate_sp)  # type: ignore[assignment]
+        return thrust, self._rates_to_torque((s[15], s[16], s[17]), rate_sp, dt)  # type: ignore
+
+    def attitude_target(self) -> tuple[tuple[float, ...], Vec3, float]:
+        """The setpoint in use now, for ATTITUDE_TARGET: (q, body rates, thrust N)."""
+        return self._last_q_sp, self._last_rate_sp, self._ctl[0]
+
+    def actuator_output(self) -> tuple[float, Vec3]:
+        """Thrust (N) and torque (N m) commanded to the motors in the last step."""
+        return self._ctl
+
+
+def _normalize_q(q: tuple[float, ...]) -> tuple[float, float, float, float]:
+    n = math.sqrt(sum(c * c for c in q)) or 1.0
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def _attitude_from_z(zx: float, zy: float, zz: float, yaw: float
+                     ) -> tuple[float, float, float, float]:
+    """Quaternion whose body z axis (down) is ``(zx, zy, zz)`` with heading ``yaw``."""
+    cx, cy = math.cos(yaw), math.sin(yaw)
+    # body y = z x x_c, normalised; body x = y x z
+    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx
+    ny = math.sqrt(yx * yx + yy * yy + yz * yz) or 1.0
+    yx, yy, yz = yx / ny, yy / ny, yz / ny
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    return rot_to_quat((xx, yx, zx, xy, yy, zy, xz, yz, zz))
+
+
+__all__ = ["Autopilot", "AutopilotConfig", "param_table", "quat_to_rot"]

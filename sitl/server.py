@@ -1,0 +1,640 @@
+"""The MAVLink face of the plant: telemetry out, commands and setpoints in.
+
+Transport as PX4 SITL does it: by default the SITL sends from 127.0.0.1:14580 to
+127.0.0.1:14540 (the companion's port); any pymavlink URL works instead
+(``udpin:``, ``udpout:``, ``tcpin:``, a serial device). An optional second
+stream (``--gcs``) serves a ground station, typically ``udpout:127.0.0.1:14550``.
+MAVLink 2, sysid 1, compid 1. Every timestamp comes from sim time.
+
+Time:
+
+* **Real time** (``speed`` x): the plant steps as the wall clock passes.
+* **Lockstep**: the plant advances one controller period (the ODOMETRY
+  interval the companion asked for) only after it has received the companion's
+  answer to the last state it published: a setpoint (SET_ATTITUDE_TARGET with
+  ``time_boot_ms`` of that state, or SET_ACTUATOR_CONTROL_TARGET with its
+  ``time_usec``) or, when the companion has no setpoint to send yet, a TIMESYNC
+  request whose ``ts1`` is that state's time in ns. Until the first answer the
+  sim clock stays at 0 (the state is re-published every 0.5 s of wall time), so
+  a lockstep run is deterministic. If the wall-clock timeout passes first, the
+  missing answer counts as setpoint loss in sim time: the SITL falls back to
+  real-time pacing until answers resume.
+
+Reading: every datagram is parsed once with ``parse_buffer`` and each message
+is dispatched by type; bad CRCs, malformed frames, unknown messages and NaN
+fields are counted (``counters``) and ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import select
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import contextlib
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.geometry import rot_to_euler, rot_to_quat
+from offboard.log import CsvLogWriter
+from sitl.autopilot import (
+    ACCEPTED,
+    DENIED,
+    FORCE_MAGIC,
+    UNSUPPORTED,
+    Autopilot,
+    AutopilotConfig,
+)
+from sitl.dynamics import Plant
+
+SYSID, COMPID = 1, 1
+EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: SYSTEM_TIME is this plus sim time
+
+# Default telemetry rates (Hz); SET_MESSAGE_INTERVAL changes them up to the physics rate.
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "ODOMETRY": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ATTITUDE": 30.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "HIGHRES_IMU": 50.0,
+    "ATTITUDE_TARGET": 10.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "SYSTEM_TIME": 1.0,
+    "HEARTBEAT": 1.0,
+}
+MSG_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ}
+MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
+TRUTH_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "qw", "qx", "qy",
+                 "qz", "p_rad_s", "q_rad_s", "r_rad_s", "mass_kg", "j1_kg_m2", "j2_kg_m2",
+                 "j3_kg_m2", "bx_m_s2", "by_m_s2", "bz_m_s2", "thrust_n", "tau_x_nm", "tau_y_nm",
+                 "tau_z_nm", "armed", "custom_mode", "on_ground")
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Seeded Gaussian sensor noise (standard deviations) on published state."""
+
+    seed: int = 0
+    pos_m: float = 0.0
+    vel_m_s: float = 0.0
+    att_rad: float = 0.0
+    rate_rad_s: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Whether any noise is configured."""
+        return any(x > 0.0 for x in (self.pos_m, self.vel_m_s, self.att_rad, self.rate_rad_s))
+
+
+@dataclass
+class ServerOptions:
+    """How the server runs."""
+
+    url: str = "udpout:127.0.0.1:14540"
+    bind: str | None = "127.0.0.1:14580"
+    gcs_url: str | None = None
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.5
+    speed: float = 1.0
+    duration_s: float | None = None
+    truth_log: str | None = None
+    truth_rate_hz: float = 100.0
+    physics_rate_hz: float = 1000.0
+    noise: Noise = field(default_factory=Noise)
+    signing_key: bytes | None = None
+    quiet: bool = False
+
+
+class SitlServer:
+    """An emulated autopilot on MAVLink around :class:`sitl.dynamics.Plant`."""
+
+    def __init__(self, plant: Plant, ap_cfg: AutopilotConfig, opts: ServerOptions) -> None:
+        self.plant = plant
+        self.ap = Autopilot(plant, ap_cfg)
+        self.opts = opts
+        self.dt_us = max(1, int(round(1e6 / opts.physics_rate_hz)))
+        self.t_us = 0
+        self.rng = random.Random(opts.noise.seed)
+        self.counters: dict[str, int] = {
+            "rx_msgs": 0, "rx_bad_crc": 0, "rx_bad_frame": 0, "rx_unknown_msg": 0,
+            "rx_nonfinite": 0, "rx_ignored": 0, "rx_unsigned_rejected": 0, "tx_msgs": 0,
+            "lockstep_timeouts": 0, "overruns": 0, "commands": 0,
+        }
+        self.intervals_us: dict[str, int | None] = {
+            k: int(round(1e6 / v)) for k, v in DEFAULT_RATES_HZ.items()
+        }
+        self.next_due_us: dict[str, int] = dict.fromkeys(DEFAULT_RATES_HZ, 0)
+        self.conns: list[Any] = []
+        self.main = self._open(opts.url, opts.bind)
+        if opts.gcs_url:
+            self._open(opts.gcs_url, None)
+        self.mav = self.main.mav
+        self.truth: CsvLogWriter | None = None
+        if opts.truth_log:
+            Path(opts.truth_log).parent.mkdir(parents=True, exist_ok=True)
+            self.truth = CsvLogWriter(opts.truth_log, TRUTH_COLUMNS)
+        self._truth_every = max(1, int(round(opts.physics_rate_hz / opts.truth_rate_hz)))
+        self._truth_k = 0
+        self._last_flush_wall = time.monotonic()
+        self._token_us: int | None = None  # newest answered state time
+        self._published_us: int | None = None
+        self._engaged = False
+        self._degraded = False
+        self._stop = False
+        self.companion: tuple[int, int] | None = None
+
+    # ------------------------------------------------------------------ transport
+    def _open(self, url: str, bind: str | None) -> Any:
+        conn = mavutil.mavlink_connection(url, source_system=SYSID, source_component=COMPID,
+                                          dialect="common", autoreconnect=False)
+        if bind and url.startswith("udpout:"):
+            host, port = bind.rsplit(":", 1)
+            conn.port.bind((host, int(port)))
+        conn.mav.robust_parsing = True
+        if self.opts.signing_key:
+            conn.setup_signing(self.opts.signing_key, sign_outgoing=True,
+                               allow_unsigned_callback=self._allow_unsigned)
+        self.conns.append(conn)
+        return conn
+
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        # With a key, only RADIO_STATUS may pass unsigned (as ArduPilot does).
+        ok = msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+        if not ok:
+            self.counters["rx_unsigned_rejected"] += 1
+        return ok
+
+    def send(self, msg: Any) -> None:
+        """Pack once, write to every connection."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        for c in self.conns:
+            with contextlib.suppress(OSError):
+                c.write(buf)
+        self.counters["tx_msgs"] += 1
+
+    def poll(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for input, then read and dispatch everything available."""
+        fds = [c.fd for c in self.conns if getattr(c, "fd", None) is not None]
+        if fds and timeout_s > 0:
+            try:
+                select.select(fds, [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(timeout_s)
+        elif timeout_s > 0:
+            time.sleep(timeout_s)
+        for c in self.conns:
+            for _ in range(1000):
+                try:
+                    data = c.recv() if isinstance(c, mavutil.mavudp) else c.recv(4096)
+                except (OSError, ValueError):
+                    break
+                if not data:
+                    break
+                try:
+                    msgs = c.mav.parse_buffer(data)
+                except Exception:  # pymavlink raises on some malformed input
+                    self.counters["rx_bad_frame"] += 1
+                    continue
+                for m in msgs or ():
+                    self._dispatch(m, c)
+
+    # ------------------------------------------------------------------ dispatch
+    def _dispatch(self, m: Any, conn: Any) -> None:
+        t = m.get_type()
+        if t == "BAD_DATA":
+            reason = str(getattr(m, "reason", ""))
+            if "CRC" in reason or "crc" in reason:
+                self.counters["rx_bad_crc"] += 1
+            elif "unknown" in reason.lower():
+                self.counters["rx_unknown_msg"] += 1
+            else:
+                self.counters["rx_bad_frame"] += 1
+            return
+        self.counters["rx_msgs"] += 1
+        h = self._handlers.get(t)
+        if h is None:
+            if t.startswith("UNKNOWN"):
+                self.counters["rx_unknown_msg"] += 1
+            else:
+                self.counters["rx_ignored"] += 1
+            return
+        try:
+            h(self, m)
+        except (ValueError, TypeError, OverflowError, IndexError):
+            self.counters["rx_bad_frame"] += 1
+
+    def _for_us(self, m: Any) -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, SYSID) and tc in (0, COMPID)
+
+    def _now_s(self) -> float:
+        return self.t_us * 1e-6
+
+    def _on_heartbeat(self, m: Any) -> None:
+        if m.get_srcSystem() != SYSID or m.get_srcComponent() != COMPID:
+            self.companion = (m.get_srcSystem(), m.get_srcComponent())
+
+    def _on_command(self, m: Any) -> None:
+        if not self._for_us(m):
+            self.counters["rx_ignored"] += 1
+            return
+        self.counters["commands"] += 1
+        if m.get_type() == "COMMAND_INT":
+            p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        else:
+            p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        result = self.command(m.command, p)
+        self.send(self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(),
+                                              m.get_srcComponent()))
+
+    def command(self, cmd: int, p: tuple[float, ...]) -> int:
+        """Execute one MAV_CMD; returns its MAV_RESULT."""
+        t = self._now_s()
+        ap = self.ap
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]):
+                return DENIED
+            return ap.arm(t, p[0] > 0.5, int(p[1]) == FORCE_MAGIC)
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not all(math.isfinite(x) for x in p[:3]) or not int(p[0]) & 1:
+                return DENIED
+            return ap.set_mode(t, (int(p[1]), int(p[2])), "commanded")
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            return ap.land(t)
+        if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            mode = (4, 3) if ap.cfg.dialect == "px4" else (5, 0)
+            return ap.set_mode(t, mode, "commanded")
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self.set_interval(int(p[0]), p[1])
+        if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0])
+            name = MSG_NAMES.get(mid)
+            if name is None:
+                return DENIED
+            iv = self.intervals_us[name]
+            self.send(self.mav.message_interval_encode(mid, -1 if iv is None else iv))
+            return ACCEPTED
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return self.request_message(int(p[0]))
+        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return UNSUPPORTED
+
+    def set_interval(self, msg_id: int, interval_us: float) -> int:
+        """SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default, else any interval
+        no shorter than the physics step (rounded to whole steps)."""
+        name = MSG_NAMES.get(msg_id)
+        if name is None or not math.isfinite(interval_us):
+            return DENIED
+        if interval_us < 0:
+            self.intervals_us[name] = None
+            return ACCEPTED
+        if interval_us == 0:
+            iv = int(round(1e6 / DEFAULT_RATES_HZ[name]))
+        else:
+            if interval_us < self.dt_us:
+                return DENIED
+            iv = int(round(interval_us / self.dt_us)) * self.dt_us
+        self.intervals_us[name] = iv
+        self.next_due_us[name] = self.t_us
+        return ACCEPTED
+
+    def request_message(self, msg_id: int) -> int:
+        """MAV_CMD_REQUEST_MESSAGE: send the message once."""
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self.send_autopilot_version()
+            return ACCEPTED
+        name = MSG_NAMES.get(msg_id)
+        if name is None:
+            return DENIED
+        self._send_stream(name)
+        return ACCEPTED
+
+    def _token(self, stamp_us: int) -> None:
+        if self._token_us is None or stamp_us > self._token_us:
+            self._token_us = stamp_us
+
+    def _on_attitude_target(self, m: Any) -> None:
+        if not self._for_us(m):
+            self.counters["rx_ignored"] += 1
+            return
+        q = tuple(m.q)
+        rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)
+        if not all(math.isfinite(x) for x in (*q, *rates, m.thrust)):
+            self.counters["rx_nonfinite"] += 1
+            return
+        self.ap.handle_attitude_target(self._now_s(), m.type_mask, q, rates, m.thrust)
+        self._token(m.time_boot_ms * 1000)
+
+    def _on_actuator_target(self, m: Any) -> None:
+        if not self._for_us(m):
+            self.counters["rx_ignored"] += 1
+            return
+        if not all(math.isfinite(x) for x in m.controls):
+            self.counters["rx_nonfinite"] += 1
+            return
+        self.ap.handle_actuator_target(self._now_s(), m.group_mlx, tuple(m.controls))
+        self._token(m.time_usec)
+
+    def _on_timesync(self, m: Any) -> None:
+        if m.tc1 == 0:
+            now_ns = self.t_us * 1000
+            self.send(self.mav.timesync_encode(now_ns, m.ts1))
+            self._token(m.ts1 // 1000)
+
+    def _on_param_request_list(self, m: Any) -> None:
+        if self._for_us(m):
+            for i, (name, value, is_int) in enumerate(self.ap.param_list()):
+                self._send_param(name, value, is_int, i)
+
+    def _on_param_request_read(self, m: Any) -> None:
+        if not self._for_us(m):
+            return
+        plist = self.ap.param_list()
+        pid = _param_id(m.param_id)
+        for i, (name, value, is_int) in enumerate(plist):
+            if (m.param_index >= 0 and i == m.param_index) or (m.param_index < 0 and name == pid):
+                self._send_param(name, value, is_int, i)
+                return
+
+    def _on_param_set(self, m: Any) -> None:
+        if not self._for_us(m):
+            return
+        name = _param_id(m.param_id)
+        self.ap.param_set(name, float(m.param_value))
+        for i, (n, value, is_int) in enumerate(self.ap.param_list()):
+            if n == name:
+                self._send_param(n, value, is_int, i)  # echo: new value, or old if refused
+                return
+
+    def _send_param(self, name: str, value: float, is_int: bool, index: int) -> None:
+        ptype = mavlink.MAV_PARAM_TYPE_INT32 if is_int else mavlink.MAV_PARAM_TYPE_REAL32
+        count = len(self.ap.params)
+        self.send(self.mav.param_value_encode(name.encode(), float(value), ptype, count, index))
+
+    _handlers: ClassVar[dict[str, Any]] = {
+        "HEARTBEAT": _on_heartbeat,
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "SET_ATTITUDE_TARGET": _on_attitude_target,
+        "SET_ACTUATOR_CONTROL_TARGET": _on_actuator_target,
+        "TIMESYNC": _on_timesync,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+    }
+
+    # ------------------------------------------------------------------ telemetry
+    def _state(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                              tuple[float, ...]]:
+        s = self.plant.s
+        pos, vel, rot, om = s[0:3], s[3:6], s[6:15], s[15:18]
+        nz = self.opts.noise
+        if nz.active:
+            g = self.rng.gauss
+            pos = tuple(x + g(0.0, nz.pos_m) for x in pos)
+            vel = tuple(x + g(0.0, nz.vel_m_s) for x in vel)
+            om = tuple(x + g(0.0, nz.rate_rad_s) for x in om)
+            if nz.att_rad > 0:
+                from offboard.geometry import euler_to_rot
+
+                dr = euler_to_rot(g(0.0, nz.att_rad), g(0.0, nz.att_rad), g(0.0, nz.att_rad))
+                rot = _matmul(rot, dr)
+        return pos, vel, rot, om
+
+    def _send_stream(self, name: str) -> None:
+        t_ms = self.t_us // 1000
+        ap = self.ap
+        if name == "HEARTBEAT":
+            self.send_heartbeat()
+            return
+        if name == "SYS_STATUS":
+            sensors = 1 | 2 | 4 | 8 | 32 | 1024 | 32768  # gyro acc mag baro flow? motors rc
+            bad = (self.counters["rx_bad_crc"] + self.counters["rx_bad_frame"]
+                   + self.counters["rx_unknown_msg"] + self.counters["rx_nonfinite"])
+            self.send(self.mav.sys_status_encode(sensors, sensors, sensors, 0, 16000, -1, 100,
+                                                 0, min(bad, 65535), 0, 0, 0, 0))
+            return
+        if name == "EXTENDED_SYS_STATE":
+            self.send(self.mav.extended_sys_state_encode(0, ap.landed_state()))
+            return
+        if name == "SYSTEM_TIME":
+            self.send(self.mav.system_time_encode(EPOCH_US + self.t_us, t_ms))
+            return
+        if name == "ATTITUDE_TARGET":
+            q, rates, thrust_n = ap.attitude_target()
+            u, _ = ap.cfg.thrust_curve.to_normalized(thrust_n)
+            self.send(self.mav.attitude_target_encode(t_ms, 0, list(q), *rates, u))
+            return
+        pos, vel, rot, om = self._state()
+        if name == "ODOMETRY":
+            q = rot_to_quat(rot)  # type: ignore[arg-type]
+            # velocity in the child frame (body FRD), as MAVLink specifies and PX4 sends
+            vb = (rot[0] * vel[0] + rot[3] * vel[1] + rot[6] * vel[2],
+                  rot[1] * vel[0] + rot[4] * vel[1] + rot[7] * vel[2],
+                  rot[2] * vel[0] + rot[5] * vel[1] + rot[8] * vel[2])
+            nan21 = [math.nan] * 21
+            self.send(self.mav.odometry_encode(
+                self.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                pos[0], pos[1], pos[2], list(q), vb[0], vb[1], vb[2], om[0], om[1], om[2],
+                nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+            self._published_us = self.t_us
+        elif name == "LOCAL_POSITION_NED":
+            self.send(self.mav.local_position_ned_encode(t_ms, *pos, *vel))
+        elif name == "ATTITUDE":
+            r, p, y = rot_to_euler(rot)  # type: ignore[arg-type]
+            self.send(self.mav.attitude_encode(t_ms, r, p, y, *om))
+        elif name == "ATTITUDE_QUATERNION":
+            q = rot_to_quat(rot)  # type: ignore[arg-type]
+            self.send(self.mav.attitude_quaternion_encode(t_ms, *q, *om, [0.0, 0.0, 0.0, 0.0]))
+        elif name == "HIGHRES_IMU":
+            thrust, _ = ap.actuator_output()
+            b = self.plant.disturbance()
+            m = self.plant.mass_kg
+            on_g = self.plant.on_ground
+            # specific force in body: R^T (v' - g u3) = -T/m u3 + R^T b (on the ground: -g u3)
+            if on_g:
+                f = (-rot[6] * 9.8, -rot[7] * 9.8, -rot[8] * 9.8)
+            else:
+                f = (rot[0] * b[0] + rot[3] * b[1] + rot[6] * b[2],
+                     rot[1] * b[0] + rot[4] * b[1] + rot[7] * b[2],
+                     rot[2] * b[0] + rot[5] * b[1] + rot[8] * b[2] - thrust / m)
+            self.send(self.mav.highres_imu_encode(self.t_us, *f, *om, 0.2, 0.0, 0.4, 1013.25,
+                                                  0.0, -pos[2], 20.0, 0x3F | 0x200))
+
+    def send_heartbeat(self) -> None:
+        """HEARTBEAT: QUADROTOR, the dialect's autopilot id and custom mode."""
+        ap = self.ap
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, ap.autopilot_id,
+                                            ap.base_mode(), ap.custom_mode(), ap.system_status()))
+
+    def send_autopilot_version(self) -> None:
+        """AUTOPILOT_VERSION with MAVLink 2, SET_ATTITUDE_TARGET and SET_ACTUATOR_TARGET."""
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        self.send(self.mav.autopilot_version_encode(
+            caps, self.ap.version_int(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5317))
+
+    def _telemetry_due(self, include_odometry: bool = True) -> None:
+        t = self.t_us
+        for name, iv in self.intervals_us.items():
+            if iv is None or (name == "ODOMETRY" and not include_odometry):
+                continue
+            if self.next_due_us[name] <= t:
+                self._send_stream(name)
+                nd = self.next_due_us[name] + iv
+                self.next_due_us[name] = nd if nd > t else t + iv
+        while self.ap.messages:
+            sev, text = self.ap.messages.pop(0)
+            self.send(self.mav.statustext_encode(sev, text.encode()))
+
+    # ------------------------------------------------------------------ stepping
+    def physics_step(self) -> None:
+        """One physics step of the autopilot and plant, and the truth log."""
+        self.ap.step(self.t_us * 1e-6, self.dt_us * 1e-6)
+        self.t_us += self.dt_us
+        if self.truth is not None:
+            self._truth_k += 1
+            if self._truth_k >= self._truth_every:
+                self._truth_k = 0
+                self._write_truth()
+
+    def _write_truth(self) -> None:
+        s = self.plant.s
+        q = rot_to_quat(tuple(s[6:15]))  # type: ignore[arg-type]
+        thrust, tau = self.ap.actuator_output()
+        b = self.plant.disturbance()
+        assert self.truth is not None
+        self.truth.write((self.t_us * 1e-6, *s[0:6], *q, *s[15:18], self.plant.mass_kg,
+                          *self.plant.j_kg_m2, *b, thrust, *tau, int(self.ap.armed),
+                          self.ap.custom_mode(), int(self.plant.on_ground)))
+        now = time.monotonic()
+        if now - self._last_flush_wall >= 0.1:
+            self.truth.flush()
+            self._last_flush_wall = now
+
+    def _done(self) -> bool:
+        d = self.opts.duration_s
+        return self._stop or (d is not None and self.t_us >= int(d * 1e6))
+
+    def stop(self, *_: Any) -> None:
+        """Ask the loop to finish (signal handler)."""
+        self._stop = True
+
+    def run(self) -> None:
+        """Serve until the duration passes or a signal stops it."""
+        try:
+            if self.opts.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime(self.opts.speed)
+        finally:
+            self.close()
+
+    def _run_realtime(self, speed: float, until_token: bool = False) -> None:
+        wall0 = time.monotonic()
+        t0 = self.t_us
+        while not self._done():
+            target = t0 + int((time.monotonic() - wall0) * speed * 1e6)
+            n = 0
+            while self.t_us + self.dt_us <= target and n < 200:
+                self.physics_step()
+                self._telemetry_due()
+                n += 1
+            if n == 200:
+                self.counters["overruns"] += 1
+            if until_token and self._token_us is not None and self._published_us is not None \
+                    and self._token_us >= self._published_us:
+                return
+            wait = (self.t_us + self.dt_us - target) / (speed * 1e6)
+            self.poll(max(0.0, min(wait, 0.01)))
+
+    def _period_us(self) -> int:
+        iv = self.intervals_us.get("ODOMETRY")
+        return iv if iv else int(round(1e6 / DEFAULT_RATES_HZ["ODOMETRY"]))
+
+    def _run_lockstep(self) -> None:
+        timeout = self.opts.lockstep_timeout_s
+        self._telemetry_due()  # publish the state at t = 0
+        last_pub_wall = time.monotonic()
+        while not self._done():
+            pub = self._published_us
+            if pub is not None and self._token_us is not None and self._token_us >= pub:
+                self._engaged = True
+                end = self.t_us + self._period_us()
+                while self.t_us < end:
+                    self.physics_step()
+                    if self.t_us < end:
+                        self._telemetry_due(include_odometry=False)
+                self.next_due_us["ODOMETRY"] = self.t_us  # publish the state of the new period
+                self._telemetry_due()
+                last_pub_wall = time.monotonic()
+                self.poll(0.0)
+                continue
+            wait_start = time.monotonic()
+            self.poll(min(timeout, 0.5))
+            if self._token_us is not None and pub is not None and self._token_us >= pub:
+                continue
+            waited = time.monotonic() - wait_start
+            if not self._engaged:
+                if time.monotonic() - last_pub_wall >= 0.5:
+                    self.send_heartbeat()
+                    self._send_stream("ODOMETRY")  # re-publish the frozen state
+                    last_pub_wall = time.monotonic()
+                continue
+            if waited >= timeout or time.monotonic() - last_pub_wall >= timeout:
+                self.counters["lockstep_timeouts"] += 1
+                self._run_realtime(1.0, until_token=True)
+
+    def close(self) -> None:
+        """Flush the truth log and close the sockets."""
+        if self.truth is not None:
+            self.truth.close()
+        for c in self.conns:
+            with contextlib.suppress(OSError):
+                c.close()
+
+
+def _param_id(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+def _matmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(sum(a[3 * i + k] * b[3 * k + j] for k in range(3)) for i in range(3)
+                 for j in range(3))
+
+
+def serve(server: SitlServer) -> None:
+    """Run with SIGINT / SIGTERM ending the loop cleanly (the truth log is closed)."""
+    signal.signal(signal.SIGTERM, server.stop)
+    signal.signal(signal.SIGINT, server.stop)
+    if not server.opts.quiet:
+        mode = "lockstep" if server.opts.lockstep else f"real time x{server.opts.speed:g}"
+        print(f"offboard sitl: {server.ap.cfg.dialect} on {server.opts.url}"
+              f"{' from ' + server.opts.bind if server.opts.bind else ''}, {mode}",
+              file=sys.stderr, flush=True)
+    server.run()
+    if not server.opts.quiet:
+        c = server.counters
+        print(f"offboard sitl: stopped at t = {server.t_us / 1e6:.3f} s; rx {c['rx_msgs']} "
+              f"(bad crc {c['rx_bad_crc']}, bad frame {c['rx_bad_frame']}, unknown "
+              f"{c['rx_unknown_msg']}, nan {c['rx_nonfinite']}), tx {c['tx_msgs']}",
+              file=sys.stderr, flush=True)
