@@ -18,133 +18,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 from offboard.config import Mission
-from offboard.control.backstepping import BacksteppingController, ControllerParams, PlantTruth
-from offboard.trajectory import Trajectory, from_config, max_gravity_minus_acc
+from offboard.control.backstepping import BacksteppingController, PlantTruth
+from offboard.record import CSV_COLUMNS, FlightRecord, add_row, summarize, thrust_bounds
+from offboard.trajectory import Trajectory, from_config
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 from sitl.dynamics import Plant, derivative, orthonormalize
 from sitl.plantconfig import PlantConfig
 from sitl.rate_loop import RateLoop
-
-CSV_COLUMNS = (
-    "t_s", "x_m", "y_m", "z_m", "xd_m", "yd_m", "zd_m", "err_m",
-    "vx_m_s", "vy_m_s", "vz_m_s", "roll_rad", "pitch_rad", "yaw_rad",
-    "p_rad_s", "q_rad_s", "r_rad_s", "thrust_n", "thrust_bound_paper_n",
-    "thrust_bound_rigorous_n", "tau_x_nm", "tau_y_nm", "tau_z_nm",
-    "wx_cmd_rad_s", "wy_cmd_rad_s", "wz_cmd_rad_s", "m_hat_kg", "m_true_kg",
-    "b1x_hat_m_s2", "b1y_hat_m_s2", "b1z_hat_m_s2", "j1_hat_kg_m2", "j2_hat_kg_m2",
-    "z3a", "z3b", "vdot_rhs",
-)
-
-
-@dataclass
-class FlightRecord:
-    """Per-tick samples (columns of ``flight.csv``) and the summary."""
-
-    columns: dict[str, list[float]] = field(default_factory=lambda: {c: [] for c in CSV_COLUMNS})
-    summary: dict[str, Any] = field(default_factory=dict)
-
-
-def _row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, float],
-         cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> None:
-    r = st.rot_body_to_ned
-    c = rec.columns
-    ex = st.pos_ned_m[0] - ref_pos[0]
-    ey = st.pos_ned_m[1] - ref_pos[1]
-    ez = st.pos_ned_m[2] - ref_pos[2]
-    c["t_s"].append(st.t_s)
-    c["x_m"].append(st.pos_ned_m[0])
-    c["y_m"].append(st.pos_ned_m[1])
-    c["z_m"].append(st.pos_ned_m[2])
-    c["xd_m"].append(ref_pos[0])
-    c["yd_m"].append(ref_pos[1])
-    c["zd_m"].append(ref_pos[2])
-    c["err_m"].append(math.sqrt(ex * ex + ey * ey + ez * ez))  # against the true reference
-    c["vx_m_s"].append(st.vel_ned_m_s[0])
-    c["vy_m_s"].append(st.vel_ned_m_s[1])
-    c["vz_m_s"].append(st.vel_ned_m_s[2])
-    c["roll_rad"].append(math.atan2(r[7], r[8]))
-    c["pitch_rad"].append(-math.asin(max(-1.0, min(1.0, r[6]))))
-    c["yaw_rad"].append(math.atan2(r[3], r[0]))
-    c["p_rad_s"].append(st.omega_frd_rad_s[0])
-    c["q_rad_s"].append(st.omega_frd_rad_s[1])
-    c["r_rad_s"].append(st.omega_frd_rad_s[2])
-    c["thrust_n"].append(cmd.thrust_n)
-    c["thrust_bound_paper_n"].append(status.thrust_bound_paper_n)
-    c["thrust_bound_rigorous_n"].append(status.thrust_bound_rigorous_n)
-    if isinstance(cmd, TorqueCommand):
-        tau, wc = cmd.torque_frd_nm, (math.nan, math.nan, math.nan)
-    else:
-        tau, wc = (math.nan, math.nan, math.nan), cmd.omega_frd_rad_s
-    c["tau_x_nm"].append(tau[0])
-    c["tau_y_nm"].append(tau[1])
-    c["tau_z_nm"].append(tau[2])
-    c["wx_cmd_rad_s"].append(wc[0])
-    c["wy_cmd_rad_s"].append(wc[1])
-    c["wz_cmd_rad_s"].append(wc[2])
-    c["m_hat_kg"].append(status.m_hat_kg)
-    c["m_true_kg"].append(m_true)
-    b = status.b1_hat_m_s2
-    c["b1x_hat_m_s2"].append(b[0])
-    c["b1y_hat_m_s2"].append(b[1])
-    c["b1z_hat_m_s2"].append(b[2])
-    c["j1_hat_kg_m2"].append(status.j_hat_kg_m2[0])
-    c["j2_hat_kg_m2"].append(status.j_hat_kg_m2[1])
-    c["z3a"].append(status.z3[0])
-    c["z3b"].append(status.z3[1])
-    c["vdot_rhs"].append(status.vdot_rhs)
-
-
-def thrust_bounds(params: ControllerParams, traj: Trajectory, t0_s: float, t1_s: float
-                  ) -> tuple[float, float]:
-    """Eq. (28) and the rigorous bound, with sup over the trajectory's ``||g u3 - pd''||``."""
-    m = max_gravity_minus_acc(traj, t0_s, t1_s, params.g_m_s2, n=4000)
-    return (params.thrust_bound_paper_n(m["inf_norm"]),
-            params.thrust_bound_rigorous_n(m["two_norm"]))
-
-
-def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
-              bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str,
-              conv_threshold_m: float = 0.1, steady_window_s: float = 10.0) -> dict[str, Any]:
-    """The flight summary of ``summary.json`` (issue: offline simulator)."""
-    c = rec.columns
-    t, err, thrust = c["t_s"], c["err_m"], c["thrust_n"]
-    if not t:
-        return {"duration_s": 0.0, "exit_reason": exit_reason}
-    t_end = t[-1]
-    ss = [e for tt, e in zip(t, err) if tt >= t_end - steady_window_s]
-    t_conv = None
-    if err[-1] < conv_threshold_m:
-        t_conv = 0.0
-        for i in range(len(err) - 1, -1, -1):
-            if err[i] >= conv_threshold_m:
-                t_conv = t[i + 1] if i + 1 < len(t) else None
-                break
-    finite_thrust = [x for x in thrust if math.isfinite(x)]
-    return {
-        "duration_s": round(t_end, 6),
-        "duration_planned_s": duration_s,
-        "controller_rate_hz": rate_hz,
-        "output": output,
-        "ss_mean_err_m": sum(ss) / len(ss),
-        "ss_max_err_m": max(ss),
-        "max_err_m": max(err),
-        "t_conv_s": t_conv,
-        "max_thrust_n": max(finite_thrust) if finite_thrust else None,
-        "min_thrust_n": min(finite_thrust) if finite_thrust else None,
-        "thrust_bound_paper_n": bound_paper,
-        "thrust_bound_rigorous_n": bound_rigorous,
-        "thrust_within_paper_bound": bool(finite_thrust) and max(finite_thrust) <= bound_paper,
-        "thrust_within_rigorous_bound": bool(finite_thrust)
-        and max(finite_thrust) <= bound_rigorous,
-        "thrust_clips": thrust_clips,
-        "m_hat_final_kg": c["m_hat_kg"][-1],
-        "m_true_final_kg": c["m_true_kg"][-1],
-        "exit_reason": exit_reason,
-    }
 
 
 def simulate(mission: Mission, plant_cfg: PlantConfig, *, duration_s: float | None = None,
@@ -173,12 +56,12 @@ def simulate(mission: Mission, plant_cfg: PlantConfig, *, duration_s: float | No
         cmd, status = ctrl.step(st, ref, dt_c)
         thrust = cmd.thrust_n
         if not math.isfinite(thrust) or abs(status.z1[0]) + abs(status.z1[1]) > 1e4:
-            _row(rec, st, ref.pos_ned_m, cmd, status, plant.mass_kg)
+            add_row(rec, st, ref.pos_ned_m, cmd, status, plant.mass_kg)
             exit_reason = "diverged"
             break
         if thrust < tmin or thrust > tmax:
             clips += 1
-        _row(rec, st, ref.pos_ned_m, cmd, status, plant.mass_kg)
+        add_row(rec, st, ref.pos_ned_m, cmd, status, plant.mass_kg)
         if k == n_ticks:
             break
         t_next = (k + 1) * dt_c
@@ -266,3 +149,6 @@ def lyapunov_residual(samples: dict[str, list[float]]) -> dict[str, Any]:
     rhs_max = max(abs(x) for x in rr)
     return {"t": tt, "dV": dv, "rhs": rr, "residual_max": max(res), "rhs_max": rhs_max,
             "relative": max(res) / rhs_max if rhs_max > 0 else math.inf}
+
+
+__all__ = ["CSV_COLUMNS", "FlightRecord", "lyapunov_residual", "simulate", "simulate_continuous"]

@@ -1,0 +1,1 @@
+"""The MAVLink link: the only part of the companion that imports pymavlink."""

@@ -1,0 +1,132 @@
+"""A MAVLink connection that reads every message once and never waits without a timeout.
+
+Wraps a pymavlink connection URL (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``,
+a serial device with ``,BAUD``). ``poll(timeout_s)`` waits at most
+``timeout_s`` for input and returns every decoded message that arrived, in
+order; nothing is filtered away (unlike a ``recv_match`` loop). Bad frames
+are counted, not raised. Every received and sent message can be written to a
+``.tlog`` (pymavlink's format: 8-byte big-endian microseconds, then the raw
+frame), which pymavlink's tools read.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import struct
+import time
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+
+class LinkError(Exception):
+    """The link cannot be opened or used; the message names the URL."""
+
+
+class Link:
+    """One MAVLink endpoint with counters, optional tlog and optional signing."""
+
+    def __init__(self, url: str, sysid: int, compid: int, tlog_path: str | None = None,
+                 signing_key: bytes | None = None, link_id: int = 0) -> None:
+        self.url = url
+        try:
+            dev, baud = (url.split(",", 1) + ["115200"])[:2] if "," in url else (url, "115200")
+            self.conn = mavutil.mavlink_connection(dev, baud=int(baud), source_system=sysid,
+                                                   source_component=compid, dialect="common",
+                                                   autoreconnect=False)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
+        except Exception as exc:  # pyserial raises its own SerialException
+            raise LinkError(f"cannot open {url}: {exc}") from None
+        self.mav = self.conn.mav
+        self.mav.robust_parsing = True
+        self.sysid = sysid
+        self.compid = compid
+        self.counters = {"rx_msgs": 0, "rx_bad": 0, "tx_msgs": 0, "rx_bytes": 0,
+                         "rx_unsigned_rejected": 0}
+        self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
+        self._is_udp = isinstance(self.conn, mavutil.mavudp)
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id,
+                                    allow_unsigned_callback=self._allow_unsigned)
+
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        self.counters["rx_unsigned_rejected"] += 1
+        return False
+
+    def fileno(self) -> int | None:
+        """The file descriptor to wait on, if the transport has one."""
+        return getattr(self.conn, "fd", None)
+
+    def poll(self, timeout_s: float) -> list[Any]:
+        """Wait up to ``timeout_s`` for input; return all messages received, in order."""
+        fd = self.fileno()
+        if timeout_s > 0.0:
+            if fd is not None:
+                try:
+                    select.select([fd], [], [], timeout_s)
+                except (OSError, ValueError):
+                    time.sleep(timeout_s)
+            else:
+                time.sleep(timeout_s)
+        out: list[Any] = []
+        for _ in range(2000):
+            try:
+                data = self.conn.recv() if self._is_udp else self.conn.recv(4096)
+            except (OSError, ValueError):
+                break
+            if not data:
+                break
+            self.counters["rx_bytes"] += len(data)
+            try:
+                msgs = self.mav.parse_buffer(data)
+            except Exception:  # pymavlink raises on some malformed input
+                self.counters["rx_bad"] += 1
+                continue
+            for m in msgs or ():
+                if m.get_type() == "BAD_DATA":
+                    self.counters["rx_bad"] += 1
+                    continue
+                self.counters["rx_msgs"] += 1
+                if self._tlog is not None:
+                    self._tlog.write(_stamp() + m.get_msgbuf())
+                out.append(m)
+        return out
+
+    def send(self, msg: Any) -> None:
+        """Encode and write one message (and log it)."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.conn.write(buf)
+        except OSError:
+            pass
+        self.counters["tx_msgs"] += 1
+        if self._tlog is not None:
+            self._tlog.write(_stamp() + buf)
+
+    def flush_log(self) -> None:
+        """Flush the tlog to the OS."""
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    def close(self) -> None:
+        """Close the tlog and the transport."""
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+def _stamp() -> bytes:
+    return struct.pack(">Q", int(time.time() * 1e6) & ~3)
+
+
+__all__ = ["Link", "LinkError", "mavlink"]

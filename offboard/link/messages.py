@@ -1,0 +1,73 @@
+"""MAVLink messages <-> the core's typed records.
+
+Frames: MAVLink's LOCAL_NED and BODY_FRD are the paper's frames, so positions,
+quaternions and body rates pass through unchanged. ODOMETRY carries its
+velocity in ``child_frame_id``; a BODY_FRD velocity is rotated to NED here
+(the one place the link changes a frame).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from offboard.geometry import quat_to_rot
+from offboard.link.connection import mavlink
+from offboard.thrustcurve import ThrustCurve
+from offboard.types import RateCommand, TorqueCommand, VehicleState
+
+# SET_ATTITUDE_TARGET type_mask: attitude ignored, body rates used, thrust used
+RATES_ONLY_MASK = 128
+
+
+def odometry_to_state(m: Any) -> VehicleState | None:
+    """ODOMETRY -> VehicleState (t_s from ``time_usec``); None if unusable."""
+    vals = (m.x, m.y, m.z, *m.q, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed)
+    if not all(math.isfinite(v) for v in vals):
+        return None
+    if m.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
+        return None
+    try:
+        r = quat_to_rot(tuple(m.q))  # type: ignore[arg-type]
+    except ValueError:
+        return None
+    if m.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
+        vb = (m.vx, m.vy, m.vz)
+        vel = (r[0] * vb[0] + r[1] * vb[1] + r[2] * vb[2],
+               r[3] * vb[0] + r[4] * vb[1] + r[5] * vb[2],
+               r[6] * vb[0] + r[7] * vb[1] + r[8] * vb[2])
+    else:
+        vel = (m.vx, m.vy, m.vz)
+    return VehicleState(m.time_usec * 1e-6, (m.x, m.y, m.z), vel, r,
+                        (m.rollspeed, m.pitchspeed, m.yawspeed))
+
+
+def rate_setpoint(mav: Any, cmd: RateCommand, curve: ThrustCurve, stamp_ms: int,
+                  target: tuple[int, int]) -> tuple[Any, bool]:
+    """SET_ATTITUDE_TARGET with the attitude ignored: FRD body rates and normalized thrust.
+
+    Returns the message and whether the thrust had to be clipped to [0, 1].
+    """
+    u, clipped = curve.to_normalized(cmd.thrust_n)
+    w = cmd.omega_frd_rad_s
+    msg = mav.set_attitude_target_encode(stamp_ms & 0xFFFFFFFF, target[0], target[1],
+                                         RATES_ONLY_MASK, [1.0, 0.0, 0.0, 0.0],
+                                         w[0], w[1], w[2], u)
+    return msg, clipped
+
+
+def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
+                      torque_max_nm: tuple[float, float, float], stamp_us: int,
+                      target: tuple[int, int]) -> tuple[Any, bool]:
+    """SET_ACTUATOR_CONTROL_TARGET group 0: torques normalized by their maxima, thrust 0..1."""
+    u, clipped = curve.to_normalized(cmd.thrust_n)
+    tq = []
+    for t, tm in zip(cmd.torque_frd_nm, torque_max_nm):
+        x = t / tm
+        if x > 1.0 or x < -1.0:
+            clipped = True
+            x = 1.0 if x > 1.0 else -1.0
+        tq.append(x)
+    controls = [tq[0], tq[1], tq[2], u, 0.0, 0.0, 0.0, 0.0]
+    msg = mav.set_actuator_control_target_encode(stamp_us, 0, target[0], target[1], controls)
+    return msg, clipped
