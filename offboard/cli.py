@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Any
@@ -153,6 +154,64 @@ def _read_key(path: str) -> bytes:
                       "must be 32 raw bytes or 64 hex characters")
 
 
+def cmd_check(a: argparse.Namespace) -> int:
+    """The pre-flight check that ``run`` does before arming."""
+    from offboard.config import load_mission
+    from offboard.preflight import check
+
+    mission = load_mission(a.mission)
+    plant_tmax = None
+    if a.plant:
+        _need_sitl()
+        from sitl.plantconfig import load_plant
+
+        plant_tmax = load_plant(a.plant).params.thrust_max_n
+    report = check(mission, plant_tmax)
+    print(report.format())
+    return EXIT_OK if report.ok else EXIT_CONFIG
+
+
+def cmd_plot(a: argparse.Namespace) -> int:
+    """PNG figures of a flight directory."""
+    from offboard.flightplots import write_plots
+
+    try:
+        files = write_plots(a.dir)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    for f in files:
+        print(f)
+    return EXIT_OK
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    """Fly a mission over MAVLink against any vehicle."""
+    from offboard.config import load_mission
+    from offboard.runner import Runner, RunOptions
+
+    mission = load_mission(a.mission)
+    key = _read_key(a.signing_key_file) if a.signing_key_file else None
+    opts = RunOptions(url=a.connect, out_dir=a.out, lockstep=a.lockstep,
+                      status_line=not a.quiet, signing_key=key)
+    code = Runner(mission, opts).run()
+    if a.plot and (Path(a.out) / "flight.csv").exists():
+        from offboard.flightplots import write_plots
+
+        with contextlib.suppress(ValueError):
+            write_plots(a.out)
+    return code
+
+
+def cmd_demo(a: argparse.Namespace) -> int:
+    """The README's main job: the cargo flight over MAVLink against the bundled SITL."""
+    _need_sitl()
+    from offboard.demo import run_demo
+
+    return run_demo(a.out, realtime=a.realtime, autopilot=a.autopilot,
+                    mission=a.mission, plant=a.plant)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="offboard", description=__doc__)
@@ -194,6 +253,36 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
     q.add_argument("--quiet", action="store_true", help="no status lines on stderr")
     q.set_defaults(func=cmd_sitl)
+
+    c = sub.add_parser("check", help="validate a mission and run its pre-flight check")
+    c.add_argument("mission", help="mission YAML")
+    c.add_argument("--plant", default=None, help="plant YAML (its maximum thrust)")
+    c.set_defaults(func=cmd_check)
+
+    u = sub.add_parser("run", help="fly a mission over MAVLink (SITL, autopilot SITL, hardware)")
+    u.add_argument("mission", help="mission YAML")
+    u.add_argument("--connect", default=None,
+                   help="pymavlink URL (default: the mission's link.url, "
+                        "udpin:127.0.0.1:14540); serial: /dev/ttyACM0,921600")
+    u.add_argument("--out", default="out/run", help="output directory (default out/run)")
+    u.add_argument("--lockstep", action="store_true",
+                   help="answer every state (for a SITL running --lockstep)")
+    u.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
+    u.add_argument("--plot", action="store_true", help="write the plots after the flight")
+    u.add_argument("--quiet", action="store_true", help="no status line")
+    u.set_defaults(func=cmd_run)
+
+    d = sub.add_parser("demo", help="the demo flight: cargo mission against the bundled SITL")
+    d.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
+    d.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    d.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    d.add_argument("--mission", default=str(_configs_dir() / "missions" / "demo.yaml"))
+    d.add_argument("--plant", default=str(_configs_dir() / "plants" / "demo.yaml"))
+    d.set_defaults(func=cmd_demo)
+
+    pl = sub.add_parser("plot", help="write the PNG figures of a flight directory")
+    pl.add_argument("dir", help="directory with flight.csv (and truth.csv)")
+    pl.set_defaults(func=cmd_plot)
     return p
 
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from offboard.thrustcurve import ThrustCurve
 
 
 class ConfigError(Exception):
@@ -343,7 +345,77 @@ VEHICLE_SCHEMA: Schema = {
     "m_max_kg": _f(0.3, 0.0, 1e4, lo_open=True, unit="kg"),
     "bbar_m_s2": _f(1.0, 0.0, 100.0, lo_open=True, unit="m/s^2"),
     "j_nominal_kg_m2": _v3((6.5e-4, 6.5e-4, 1.3e-3), 0.0, 1e3, lo_open=True, unit="kg m^2"),
-    "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True),
+    "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True,
+                       doc="the vehicle's maximum collective thrust (normalized thrust 1.0)"),
+    "torque_max_nm": Spec("vec3", None, 0.0, 1e3, lo_open=True, nullable=True, unit="N m",
+                          doc="body torque at normalized torque 1.0, per axis (roll, pitch, yaw)"),
+    "thrust_curve": {
+        "kind": _choice("linear", "linear", "quadratic"),
+        "quad_a": _f(1.0, 0.0, 1.0, doc="quadratic share: T = T_max (a u^2 + (1 - a) u)"),
+    },
+}
+
+
+def _i(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
+       nullable: bool = False, doc: str = "") -> Spec:
+    return Spec("int", default, lo, hi, nullable=nullable, doc=doc)
+
+
+LINK_SCHEMA: Schema = {
+    "url": Spec("str", "udpin:127.0.0.1:14540",
+                doc="pymavlink connection string: udpin:/udpout:/tcp:HOST:PORT, a serial "
+                    "device, or a log file (replay)"),
+    "target_sysid": _i(1, 1, 255, doc="system id of the autopilot we fly"),
+    "target_compid": _i(1, 0, 255,
+                        doc="component id of the autopilot (1 = MAV_COMP_ID_AUTOPILOT1)"),
+    "compid": _i(191, 1, 255, doc="our component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER)"),
+    "sysid": _i(None, 1, 255, nullable=True,
+                doc="our system id; null = the same as the vehicle's (a companion on board)"),
+    "heartbeat_timeout_s": _f(5.0, 0.0, 600.0, lo_open=True, unit="s",
+                              doc="no HEARTBEAT for this long: no link (at start) / link lost"),
+    "signing_key_file": Spec("str", None, nullable=True,
+                             doc="MAVLink 2 signing key file (32 bytes, or 64 hex digits)"),
+}
+
+TAKEOFF_SCHEMA: Schema = {
+    "duration_s": _f(6.0, 0.0, 600.0, lo_open=True, unit="s",
+                     doc="C4 transition from the start point to the trajectory's state at t=0"),
+    "hold_s": _f(1.0, 0.0, 60.0, unit="s", doc="hold at the start point after arming"),
+}
+
+LANDING_SCHEMA: Schema = {
+    "duration_s": _f(6.0, 0.0, 600.0, lo_open=True, unit="s",
+                     doc="C4 transition from the trajectory's end to the hand-over point"),
+    "descend_to_m": _f(0.3, 0.0, 100.0, lo_open=True, unit="m",
+                       doc="height above the start ground point where the autopilot's land "
+                           "mode takes over"),
+    "autopilot_land": Spec("bool", True,
+                           doc="true: hand over to the autopilot's land mode at descend_to_m; "
+                               "false: the app flies down to the ground itself and disarms"),
+}
+
+GEOFENCE_SCHEMA: Schema = {
+    "kind": _choice("none", "none", "box", "cylinder"),
+    "min_ned_m": Spec("vec3", None, -1e5, 1e5, nullable=True, unit="m", doc="box corner (NED)"),
+    "max_ned_m": Spec("vec3", None, -1e5, 1e5, nullable=True, unit="m", doc="box corner (NED)"),
+    "center_ne_m": Spec("vec2", (0.0, 0.0), -1e5, 1e5, unit="m",
+                        doc="cylinder axis (north, east) in the local NED frame"),
+    "radius_m": _f(None, 0.0, 1e5, lo_open=True, unit="m", nullable=True, doc="cylinder radius"),
+    "min_z_m": _f(None, -1e5, 1e5, unit="m", nullable=True, doc="cylinder top, NED z (up < 0)"),
+    "max_z_m": _f(None, -1e5, 1e5, unit="m", nullable=True, doc="cylinder bottom, NED z"),
+}
+
+SAFETY_SCHEMA: Schema = {
+    "state_timeout_s": _f(0.5, 0.0, 10.0, lo_open=True, unit="s",
+                          doc="no fresh vehicle state for this long in flight: safety action"),
+    "max_tilt_deg": _f(60.0, 0.0, 180.0, lo_open=True, unit="deg"),
+    "max_speed_m_s": _f(10.0, 0.0, 1000.0, lo_open=True, unit="m/s"),
+    "max_rate_rad_s": _f(10.0, 0.0, 1000.0, lo_open=True, unit="rad/s"),
+    "geofence": GEOFENCE_SCHEMA,
+    "action": _choice("land", "hold", "land", "stop"),
+    "allow_kill": Spec("bool", False, doc="allow action: stop (disarm in the air)"),
+    "reenter_offboard": Spec("bool", False,
+                             doc="re-enter offboard when the autopilot leaves it on its own"),
 }
 
 MISSION_SCHEMA: Schema = {
@@ -353,12 +425,126 @@ MISSION_SCHEMA: Schema = {
     "controller": CONTROLLER_SCHEMA,
     "vehicle": VEHICLE_SCHEMA,
     "trajectory": Spec("any", REQUIRED),
+    "link": LINK_SCHEMA,
+    "autopilot": _choice("auto", "auto", "px4", "ardupilot"),
+    "takeoff": TAKEOFF_SCHEMA,
+    "landing": LANDING_SCHEMA,
+    "prime_s": _f(1.5, 1.0, 60.0, unit="s",
+                  doc="how long setpoints stream before the switch to the offboard mode"),
+    "safety": SAFETY_SCHEMA,
 }
 
 
 @dataclass(frozen=True)
+class LinkConfig:
+    """``link``: where the autopilot is and who we are on the MAVLink network."""
+
+    url: str = "udpin:127.0.0.1:14540"
+    target_sysid: int = 1
+    target_compid: int = 1
+    compid: int = 191
+    sysid: int | None = None
+    heartbeat_timeout_s: float = 5.0
+    signing_key_file: str | None = None
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """``vehicle``: what the companion knows of the vehicle.
+
+    ``thrust_curve`` is the :class:`~offboard.thrustcurve.ThrustCurve` built from
+    ``vehicle.thrust_curve`` and ``thrust_max_n``, or None when ``thrust_max_n`` is not
+    given; ``thrust_curve_kind`` / ``thrust_curve_quad_a`` are the keys as written.
+    """
+
+    m_min_kg: float = 0.1
+    m_max_kg: float = 0.3
+    bbar_m_s2: float = 1.0
+    j_nominal_kg_m2: tuple[float, float, float] = (6.5e-4, 6.5e-4, 1.3e-3)
+    thrust_max_n: float | None = None
+    torque_max_nm: tuple[float, float, float] | None = None
+    thrust_curve: ThrustCurve | None = None
+    thrust_curve_kind: str = "linear"
+    thrust_curve_quad_a: float = 1.0
+
+
+@dataclass(frozen=True)
+class TakeoffConfig:
+    """``takeoff``: hold ``hold_s`` at the start point, then a C4 transition of ``duration_s``."""
+
+    duration_s: float = 6.0
+    hold_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class LandingConfig:
+    """``landing``: a C4 transition of ``duration_s`` down to ``descend_to_m`` above the start."""
+
+    duration_s: float = 6.0
+    descend_to_m: float = 0.3
+    autopilot_land: bool = True
+
+
+@dataclass(frozen=True)
+class GeofenceConfig:
+    """``safety.geofence``: ``none``, an NED ``box``, or a vertical ``cylinder``."""
+
+    kind: str = "none"
+    min_ned_m: tuple[float, float, float] | None = None
+    max_ned_m: tuple[float, float, float] | None = None
+    center_ne_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float | None = None
+    min_z_m: float | None = None
+    max_z_m: float | None = None
+
+    def violation(self, pos_ned_m: tuple[float, float, float]) -> str | None:
+        """Why ``pos_ned_m`` is outside the fence, or None if inside (or no fence)."""
+        x, y, z = pos_ned_m
+        if self.kind == "box":
+            lo, hi = self.min_ned_m, self.max_ned_m
+            assert lo is not None and hi is not None
+            for i, ax in enumerate("xyz"):
+                if not lo[i] <= pos_ned_m[i] <= hi[i]:
+                    return (f"geofence: {ax} = {pos_ned_m[i]:.2f} m outside the box "
+                            f"[{lo[i]:g}, {hi[i]:g}] m")
+            return None
+        if self.kind == "cylinder":
+            assert self.radius_m is not None
+            r = math.hypot(x - self.center_ne_m[0], y - self.center_ne_m[1])
+            if r > self.radius_m:
+                return (f"geofence: {r:.2f} m from the cylinder axis, radius "
+                        f"{self.radius_m:g} m")
+            if self.min_z_m is not None and z < self.min_z_m:
+                return f"geofence: z = {z:.2f} m above the cylinder top min_z_m = {self.min_z_m:g}"
+            if self.max_z_m is not None and z > self.max_z_m:
+                return (f"geofence: z = {z:.2f} m below the cylinder bottom "
+                        f"max_z_m = {self.max_z_m:g}")
+        return None
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """``safety``: limits watched in flight and what to do when one is crossed."""
+
+    state_timeout_s: float = 0.5
+    max_tilt_deg: float = 60.0
+    max_speed_m_s: float = 10.0
+    max_rate_rad_s: float = 10.0
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+    action: str = "land"  # "hold" | "land" | "stop"
+    allow_kill: bool = False
+    reenter_offboard: bool = False
+
+
+@dataclass(frozen=True)
 class Mission:
-    """A validated mission: controller, vehicle knowledge, trajectory."""
+    """A validated mission: controller, vehicle knowledge, trajectory, and the flight around it.
+
+    ``thrust_max_n`` repeats ``vehicle.thrust_max_n`` (kept for existing callers);
+    ``thrust_curve`` is built from ``vehicle.thrust_curve`` when it is given, else None.
+    ``link``, ``autopilot``, ``takeoff``, ``landing``, ``prime_s`` and ``safety`` are the
+    live-flight sections (see :mod:`offboard.mission`); all have defaults.
+    """
 
     file: str
     name: str
@@ -368,6 +554,14 @@ class Mission:
     trajectory: dict[str, Any]
     thrust_max_n: float | None
     raw: dict[str, Any]
+    link: LinkConfig = field(default_factory=LinkConfig)
+    autopilot: str = "auto"  # "auto" | "px4" | "ardupilot"
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    thrust_curve: ThrustCurve | None = None  # built when vehicle.thrust_max_n is given
+    takeoff: TakeoffConfig = field(default_factory=TakeoffConfig)
+    landing: LandingConfig = field(default_factory=LandingConfig)
+    prime_s: float = 1.5
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
 
 def _build_mission(d: dict[str, Any], file: str) -> Mission:
@@ -414,9 +608,59 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
         yaw_kp=c["yaw"]["kp"], yaw_kd=c["yaw"]["kd"], adaptive=c["adaptive"],
     )
     traj = validate_trajectory(d["trajectory"], file)
+    vehicle, curve = _build_vehicle(v, file)
     return Mission(
         file=file, name=d["name"], duration_s=d["duration_s"], rate_hz=c["rate_hz"],
         controller=params, trajectory=traj, thrust_max_n=v["thrust_max_n"], raw=d,
+        link=LinkConfig(**d["link"]), autopilot=d["autopilot"], vehicle=vehicle,
+        thrust_curve=curve, takeoff=TakeoffConfig(**d["takeoff"]),
+        landing=LandingConfig(**d["landing"]), prime_s=d["prime_s"],
+        safety=_build_safety(d["safety"], file),
+    )
+
+
+def _build_vehicle(v: dict[str, Any], file: str) -> tuple[VehicleConfig, ThrustCurve | None]:
+    tc = v["thrust_curve"]
+    cross_check(file, "vehicle.thrust_curve.kind", tc["kind"],
+                tc["kind"] == "linear" or v["thrust_max_n"] is not None,
+                "a quadratic thrust curve needs vehicle.thrust_max_n (the thrust at 1.0)")
+    curve = None
+    if v["thrust_max_n"] is not None:
+        curve = ThrustCurve(v["thrust_max_n"], tc["kind"], tc["quad_a"])
+    vehicle = VehicleConfig(
+        m_min_kg=v["m_min_kg"], m_max_kg=v["m_max_kg"], bbar_m_s2=v["bbar_m_s2"],
+        j_nominal_kg_m2=v["j_nominal_kg_m2"], thrust_max_n=v["thrust_max_n"],
+        torque_max_nm=v["torque_max_nm"], thrust_curve=curve, thrust_curve_kind=tc["kind"],
+        thrust_curve_quad_a=tc["quad_a"],
+    )
+    return vehicle, curve
+
+
+def _build_safety(s: dict[str, Any], file: str) -> SafetyConfig:
+    gf = s["geofence"]
+    pre = "safety.geofence."
+    if gf["kind"] == "box":
+        for k in ("min_ned_m", "max_ned_m"):
+            cross_check(file, pre + k, gf[k], gf[k] is not None,
+                        "is required for geofence kind 'box': a list of 3 numbers (m, NED)")
+        for i in range(3):
+            lo, hi = gf["min_ned_m"][i], gf["max_ned_m"][i]
+            cross_check(file, f"{pre}min_ned_m[{i}]", lo, lo < hi,
+                        f"must be < safety.geofence.max_ned_m[{i}] = {hi:g}")
+    elif gf["kind"] == "cylinder":
+        cross_check(file, pre + "radius_m", gf["radius_m"], gf["radius_m"] is not None,
+                    "is required for geofence kind 'cylinder': a number in (0, 100000] m")
+        lo, hi = gf["min_z_m"], gf["max_z_m"]
+        if lo is not None and hi is not None:
+            cross_check(file, pre + "min_z_m", lo, lo < hi,
+                        f"must be < safety.geofence.max_z_m = {hi:g} (NED: up is negative)")
+    cross_check(file, "safety.action", s["action"], s["action"] != "stop" or s["allow_kill"],
+                "'stop' disarms in the air (the vehicle falls): it needs safety.allow_kill: true")
+    return SafetyConfig(
+        state_timeout_s=s["state_timeout_s"], max_tilt_deg=s["max_tilt_deg"],
+        max_speed_m_s=s["max_speed_m_s"], max_rate_rad_s=s["max_rate_rad_s"],
+        geofence=GeofenceConfig(**gf), action=s["action"], allow_kill=s["allow_kill"],
+        reenter_offboard=s["reenter_offboard"],
     )
 
 

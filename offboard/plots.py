@@ -147,3 +147,21 @@ def estimates(t: list[float], cols: Cols, path: str | Path, truth: Cols | None =
         ax.legend(fontsize=8)
     axs[0].set_title("Estimates")
     return _save(fig, path)
+
+
+def latency_histogram(latency_ms: list[float], path: str | Path) -> Path:
+    """Histogram of tick latency (state received -> setpoint sent)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    xs = sorted(latency_ms)
+    p50 = xs[len(xs) // 2]
+    p99 = xs[min(len(xs) - 1, int(0.99 * len(xs)))]
+    ax.hist(xs, bins=60, color="C0")
+    ax.axvline(p50, color="k", ls="--", label=f"p50 {p50:.3f} ms")
+    ax.axvline(p99, color="r", ls="--", label=f"p99 {p99:.3f} ms")
+    ax.set_yscale("log")
+    ax.set_xlabel("tick latency (ms)")
+    ax.set_ylabel("ticks")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title(f"Tick latency, {len(xs)} ticks")
+    return _save(fig, path)

@@ -107,8 +107,7 @@ def param_table(dialect: str, rl: RateLoopParams) -> list[Param]:
             Param("MC_ROLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
             Param("MC_PITCH_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
             Param("MC_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
-            *_rate_params("MC_ROLLRATE", 0, rl), *_rate_params("MC_PITCHRATE", 1, rl),
-            *_rate_params("MC_YAWRATE", 2, rl),
+            *_rate_params("px4", 0, rl), *_rate_params("px4", 1, rl), *_rate_params("px4", 2, rl),
         ]
     return [
         Param("GUID_OPTIONS", 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
@@ -126,21 +125,29 @@ def param_table(dialect: str, rl: RateLoopParams) -> list[Param]:
         Param("ATC_ANG_RLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
         Param("ATC_ANG_PIT_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
         Param("ATC_ANG_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
-        *_rate_params("ATC_RAT_RLL", 0, rl), *_rate_params("ATC_RAT_PIT", 1, rl),
-        *_rate_params("ATC_RAT_YAW", 2, rl),
+        *_rate_params("ardupilot", 0, rl), *_rate_params("ardupilot", 1, rl),
+        *_rate_params("ardupilot", 2, rl),
     ]
 
 
-def _rate_params(prefix: str, i: int, rl: RateLoopParams) -> list[Param]:
-    if prefix.startswith("ATC"):
-        names = ("_P", "_I", "_D", "_FF", "_IMAX")
-    else:
-        names = ("_P", "_I", "_D", "_FF", "_I_LIM")
+# Rate-loop parameter names per axis: P, I, D, FF, integrator limit. MAVLink param ids
+# are at most 16 characters, so PX4 names its integrator limits MC_RR_INT_LIM etc.
+RATE_PARAM_NAMES: dict[str, tuple[tuple[str, str, str, str, str], ...]] = {
+    "px4": tuple((f"MC_{ax}RATE_P", f"MC_{ax}RATE_I", f"MC_{ax}RATE_D", f"MC_{ax}RATE_FF",
+                  f"MC_{a}R_INT_LIM") for ax, a in (("ROLL", "R"), ("PITCH", "P"),
+                                                    ("YAW", "Y"))),
+    "ardupilot": tuple((f"ATC_RAT_{ax}_P", f"ATC_RAT_{ax}_I", f"ATC_RAT_{ax}_D",
+                        f"ATC_RAT_{ax}_FF", f"ATC_RAT_{ax}_IMAX") for ax in ("RLL", "PIT", "YAW")),
+}
+
+
+def _rate_params(dialect: str, i: int, rl: RateLoopParams) -> list[Param]:
+    names = RATE_PARAM_NAMES[dialect][i]
     vals = (rl.kp[i], rl.ki[i], rl.kd[i], rl.ff[i], rl.int_lim[i])
     his = (1e4, 1e5, 1e3, 1e3, 1e5)
     docs = ("rate P (1/s, times J)", "rate I (1/s^2)", "rate D", "rate feed-forward",
             "rate integrator limit (rad/s^2)")
-    return [Param(prefix + n, v, 0.0, h, "", d) for n, v, h, d in zip(names, vals, his, docs)]
+    return [Param(n, v, 0.0, h, "", d) for n, v, h, d in zip(names, vals, his, docs)]
 
 
 @dataclass(frozen=True)
@@ -184,6 +191,7 @@ class Autopilot:
     messages: list[tuple[int, str]] = field(default_factory=list)  # (severity, text) to send
     counters: dict[str, int] = field(default_factory=dict)
     _schema: dict[str, Param] = field(default_factory=dict)
+    _rate_names: frozenset[str] = frozenset()
     _rate: RateLoop = field(init=False)
     _sp_first_t: float = -1e9
     _sp_last_t: float = -1e9
@@ -201,6 +209,7 @@ class Autopilot:
         if d not in ("px4", "ardupilot"):
             raise ValueError(f"dialect must be px4 or ardupilot, got {d!r}")
         self._schema = {p.name: p for p in param_table(d, self.cfg.rate_loop)}
+        self._rate_names = frozenset(n for axis in RATE_PARAM_NAMES[d] for n in axis)
         self.params = {p.name: p.default for p in self._schema.values()}
         for name, value in self.cfg.param_overrides:
             if name not in self.params:
@@ -269,23 +278,18 @@ class Autopilot:
         if p is None or not math.isfinite(value) or not p.lo <= value <= p.hi:
             return False
         self.params[name] = float(int(value)) if p.is_int else float(value)
-        if "RAT" in name:
+        if name in self._rate_names:
             self._rate.params = self._rate_params()
         return True
 
     def _rate_params(self) -> RateLoopParams:
         g = self.params.get
-        if self.cfg.dialect == "px4":
-            axes = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
-            ilim = "_I_LIM"
-        else:
-            axes = ("ATC_RAT_RLL", "ATC_RAT_PIT", "ATC_RAT_YAW")
-            ilim = "_IMAX"
+        axes = RATE_PARAM_NAMES[self.cfg.dialect]
 
-        def v(sfx: str) -> Vec3:
-            return (g(axes[0] + sfx, 0.0), g(axes[1] + sfx, 0.0), g(axes[2] + sfx, 0.0))  # type: ignore
+        def v(k: int) -> Vec3:
+            return (g(axes[0][k], 0.0), g(axes[1][k], 0.0), g(axes[2][k], 0.0))  # type: ignore
 
-        return RateLoopParams(kp=v("_P"), ki=v("_I"), kd=v("_D"), ff=v("_FF"), int_lim=v(ilim),
+        return RateLoopParams(kp=v(0), ki=v(1), kd=v(2), ff=v(3), int_lim=v(4),
                               j_ap_kg_m2=self.cfg.rate_loop.j_ap_kg_m2)
 
     # ------------------------------------------------------------------ modes
@@ -491,9 +495,10 @@ class Autopilot:
             if sp is None:
                 return self._hold_control(dt, climb=None)
             if self.cfg.dialect == "ardupilot" and t - sp.t_s > self.params["GUID_TIMEOUT"]:
-                # GUID_TIMEOUT: level, zero climb rate
-                return self._attitude_control(dt, (1.0, 0.0, 0.0, 0.0), None,
-                                              self._vertical_thrust(dt, 0.0))
+                # GUID_TIMEOUT, as ArduCopter: level, zero yaw rate (the heading stays where
+                # it is), zero climb rate
+                level = _attitude_from_z(0.0, 0.0, 1.0, math.atan2(s[9], s[6]))
+                return self._attitude_control(dt, level, None, self._vertical_thrust(dt, 0.0))
             if sp.kind == "actuator":
                 self._rate.update(omega, omega, dt, active=False)
                 return sp.thrust_n, sp.torque_nm

@@ -58,6 +58,9 @@ from sitl.autopilot import (
 from sitl.dynamics import Plant
 
 SYSID, COMPID = 1, 1
+# MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (1024): current common.xml calls the bit
+# RESERVED3 and pymavlink no longer names it, so it is spelled out here.
+CAP_SET_ACTUATOR_TARGET = 1024
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: SYSTEM_TIME is this plus sim time
 
 # Default telemetry rates (Hz); SET_MESSAGE_INTERVAL changes them up to the physics rate.
@@ -129,8 +132,9 @@ class SitlServer:
         self.counters: dict[str, int] = {
             "rx_msgs": 0, "rx_bad_crc": 0, "rx_bad_frame": 0, "rx_unknown_msg": 0,
             "rx_nonfinite": 0, "rx_ignored": 0, "rx_unsigned_rejected": 0, "tx_msgs": 0,
-            "lockstep_timeouts": 0, "overruns": 0, "commands": 0,
+            "lockstep_timeouts": 0, "overruns": 0, "commands": 0, "rx_handler_errors": 0,
         }
+        self._handler_errors: set[str] = set()
         self.intervals_us: dict[str, int | None] = {
             k: int(round(1e6 / v)) for k, v in DEFAULT_RATES_HZ.items()
         }
@@ -195,18 +199,27 @@ class SitlServer:
         elif timeout_s > 0:
             time.sleep(timeout_s)
         for c in self.conns:
+            udp = isinstance(c, mavutil.mavudp)
+            mav = c.mav
             for _ in range(1000):
                 try:
-                    data = c.recv() if isinstance(c, mavutil.mavudp) else c.recv(4096)
+                    data = c.recv() if udp else c.recv(4096)
                 except (OSError, ValueError):
                     break
                 if not data:
                     break
                 try:
-                    msgs = c.mav.parse_buffer(data)
+                    msgs = mav.parse_buffer(data)
                 except Exception:  # pymavlink raises on some malformed input
                     self.counters["rx_bad_frame"] += 1
-                    continue
+                    msgs = None
+                    if not udp:
+                        continue
+                if udp and mav.buf_index < len(mav.buf):
+                    # A datagram holds whole frames: a partial one left over (truncated, or
+                    # a length byte that lies) must not swallow the next datagram.
+                    self.counters["rx_bad_frame"] += 1
+                    _reset_parser(mav)
                 for m in msgs or ():
                     self._dispatch(m, c)
 
@@ -234,6 +247,12 @@ class SitlServer:
             h(self, m)
         except (ValueError, TypeError, OverflowError, IndexError):
             self.counters["rx_bad_frame"] += 1
+        except Exception as exc:  # a bug in a handler must not take the SITL down
+            self.counters["rx_handler_errors"] += 1
+            key = f"{t}: {type(exc).__name__}"
+            if key not in self._handler_errors:
+                self._handler_errors.add(key)
+                print(f"offboard sitl: error handling {t}: {exc!r}", file=sys.stderr, flush=True)
 
     def _for_us(self, m: Any) -> bool:
         ts = getattr(m, "target_system", 0)
@@ -256,7 +275,10 @@ class SitlServer:
             p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
         else:
             p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        result = self.command(m.command, p)
+        try:
+            result = self.command(m.command, p)
+        except (ValueError, OverflowError):  # int() of a NaN or infinite parameter
+            result = DENIED
         self.send(self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(),
                                               m.get_srcComponent()))
 
@@ -264,14 +286,16 @@ class SitlServer:
         """Execute one MAV_CMD; returns its MAV_RESULT."""
         t = self._now_s()
         ap = self.ap
+        # An unused parameter may be NaN (MAVSDK sends NaN for every one it does not set).
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if not math.isfinite(p[0]):
                 return DENIED
-            return ap.arm(t, p[0] > 0.5, int(p[1]) == FORCE_MAGIC)
+            return ap.arm(t, p[0] > 0.5, p[1] == FORCE_MAGIC)
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not all(math.isfinite(x) for x in p[:3]) or not int(p[0]) & 1:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])) or not int(p[0]) & 1:
                 return DENIED
-            return ap.set_mode(t, (int(p[1]), int(p[2])), "commanded")
+            sub = int(p[2]) if math.isfinite(p[2]) else 0
+            return ap.set_mode(t, (int(p[1]), sub), "commanded")
         if cmd == mavlink.MAV_CMD_NAV_LAND:
             return ap.land(t)
         if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
@@ -485,7 +509,7 @@ class SitlServer:
         """AUTOPILOT_VERSION with MAVLink 2, SET_ATTITUDE_TARGET and SET_ACTUATOR_TARGET."""
         caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+                | CAP_SET_ACTUATOR_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
         self.send(self.mav.autopilot_version_encode(
@@ -609,6 +633,14 @@ class SitlServer:
         for c in self.conns:
             with contextlib.suppress(OSError):
                 c.close()
+
+
+def _reset_parser(mav: Any) -> None:
+    """Drop a pymavlink parser's buffered partial frame."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
 
 
 def _param_id(raw: Any) -> str:

@@ -19,8 +19,10 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+import contextlib
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 
 
 class LinkError(Exception):
@@ -34,7 +36,7 @@ class Link:
                  signing_key: bytes | None = None, link_id: int = 0) -> None:
         self.url = url
         try:
-            dev, baud = (url.split(",", 1) + ["115200"])[:2] if "," in url else (url, "115200")
+            dev, baud = url.rsplit(",", 1) if "," in url else (url, "115200")
             self.conn = mavutil.mavlink_connection(dev, baud=int(baud), source_system=sysid,
                                                    source_component=compid, dialect="common",
                                                    autoreconnect=False)
@@ -101,10 +103,8 @@ class Link:
         """Encode and write one message (and log it)."""
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
-        try:
+        with contextlib.suppress(OSError):
             self.conn.write(buf)
-        except OSError:
-            pass
         self.counters["tx_msgs"] += 1
         if self._tlog is not None:
             self._tlog.write(_stamp() + buf)
@@ -119,10 +119,8 @@ class Link:
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
-        try:
+        with contextlib.suppress(OSError):
             self.conn.close()
-        except OSError:
-            pass
 
 
 def _stamp() -> bytes:

@@ -1,0 +1,177 @@
+"""``offboard demo``: fly the cargo mission over MAVLink against the bundled SITL.
+
+Starts ``offboard sitl`` as a child process on free loopback ports (lockstep unless
+``realtime``), flies ``configs/missions/demo.yaml`` against ``configs/plants/demo.yaml``
+with the live runner, scores the flight against the SITL's truth log, writes the
+plots and prints a short table. The child is stopped on every exit path.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from offboard.config import load_mission
+from offboard.flightplots import true_mass_at, write_plots
+from offboard.log import read_csv, write_json
+from offboard.runner import Runner, RunOptions
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_sitl(plant: str, app_port: int, sitl_port: int, *, lockstep: bool, truth: Path,
+               autopilot: str, duration_s: float, extra: list[str] | None = None
+               ) -> subprocess.Popen:
+    """Start ``offboard sitl`` as a child process sending to ``app_port``."""
+    cmd = [sys.executable, "-m", "offboard.cli", "sitl", "--plant", plant,
+           "--connect", f"udpout:127.0.0.1:{app_port}", "--bind", f"127.0.0.1:{sitl_port}",
+           "--autopilot", autopilot, "--log", str(truth), "--duration", f"{duration_s:g}",
+           "--quiet"]
+    if lockstep:
+        cmd.append("--lockstep")
+    cmd += extra or []
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+
+
+def stop_child(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    """Terminate the child (by its PID), kill it if it does not stop."""
+    if p.poll() is not None:
+        return
+    p.terminate()
+    try:
+        p.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(timeout_s)
+
+
+def score(out: Path) -> dict[str, Any]:
+    """Score the flight against the truth log: error after each mass step, m_hat vs mass."""
+    cols = read_csv(out / "flight.csv")
+    truth = read_csv(out / "truth.csv") if (out / "truth.csv").exists() else {}
+    t = cols.get("t_s", [])
+    res: dict[str, Any] = {}
+    if not t or not truth.get("t_s"):
+        return res
+    m_true = true_mass_at(truth, t)
+    track = [i for i, ph in enumerate(cols["phase"]) if ph == 2]
+    if not track:
+        return res
+    t0, t1 = t[track[0]], t[track[-1]]
+    tt, mm = truth["t_s"], truth["mass_kg"]
+    steps = [(tt[i], mm[i]) for i in range(1, len(mm)) if mm[i] != mm[i - 1]]
+    windows = []
+    edges = [t0] + [ts for ts, _ in steps if t0 < ts < t1] + [t1]
+    for a, b in zip(edges[:-1], edges[1:]):
+        e = [cols["err_m"][i] for i in track if a <= t[i] <= b]
+        if e:
+            k = bisect.bisect_right(tt, a + 1e-9) - 1
+            windows.append({"from_s": a, "to_s": b, "m_true_kg": mm[max(k, 0)],
+                            "max_err_m": max(e), "mean_err_m": sum(e) / len(e)})
+    i_end = track[-1]
+    m_hat, m_end = cols["m_hat_kg"][i_end], m_true[i_end]
+    res = {
+        "mass_steps": [{"t_s": ts, "mass_kg": m} for ts, m in steps],
+        "phases": windows,
+        "max_err_after_steps_m": max((w["max_err_m"] for w in windows[1:]), default=None),
+        "m_hat_final_kg": m_hat,
+        "m_true_final_kg": m_end,
+        "m_hat_rel_err": (m_hat - m_end) / m_end if m_end else None,
+    }
+    return res
+
+
+def run_demo(out_dir: str, *, realtime: bool = False, autopilot: str = "px4",
+             mission: str | None = None, plant: str | None = None) -> int:
+    """Fly the demo; returns the exit code."""
+    root = Path(__file__).resolve().parent.parent / "configs"
+    mission_file = mission or str(root / "missions" / "demo.yaml")
+    plant_file = plant or str(root / "plants" / "demo.yaml")
+    m = load_mission(mission_file)
+    from sitl.plantconfig import autopilot_config, load_plant
+
+    autopilot_config(load_plant(plant_file), autopilot)  # validate before starting anything
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    app_port, sitl_port = free_udp_port(), free_udp_port()
+    while sitl_port == app_port:
+        sitl_port = free_udp_port()
+    total = (m.prime_s + m.takeoff.hold_s + m.takeoff.duration_s + m.duration_s
+             + m.landing.duration_s + 60.0)
+    wall0 = time.monotonic()
+    child = start_sitl(plant_file, app_port, sitl_port, lockstep=not realtime,
+                       truth=out / "truth.csv", autopilot=autopilot, duration_s=total)
+    try:
+        opts = RunOptions(url=f"udpin:127.0.0.1:{app_port}", out_dir=str(out),
+                          lockstep=not realtime, status_line=True,
+                          max_wall_s=600.0)
+        code = Runner(m, opts).run()
+    finally:
+        stop_child(child)
+    wall = time.monotonic() - wall0
+    summary_file = out / "summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.exists() else {}
+    sc = score(out)
+    summary["demo"] = {"score": sc, "wall_s": wall, "lockstep": not realtime,
+                       "autopilot": autopilot, "mission": mission_file, "plant": plant_file}
+    if sc.get("m_true_final_kg") is not None:
+        summary["m_true_final_kg"] = sc["m_true_final_kg"]
+    write_json(summary_file, summary)
+    try:
+        figs = write_plots(out)
+    except ValueError:
+        figs = []
+    _print_table(summary, sc, wall, out, figs, realtime, autopilot, m.controller.output,
+                 m.rate_hz)
+    return code
+
+
+def _f(x: Any, fmt: str = ".3f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(
+        x, fmt)
+
+
+def _print_table(s: dict[str, Any], sc: dict[str, Any], wall: float, out: Path,
+                 figs: list[Path], realtime: bool, autopilot: str, output: str,
+                 rate_hz: float) -> None:
+    mode = "real time" if realtime else "lockstep"
+    sim_t = s.get("duration_s") or 0.0
+    lines = [
+        "",
+        f"offboard demo: {autopilot.upper()} SITL ({mode}), {output} output at {rate_hz:g} Hz"
+        f" -> {s.get('exit_reason')}",
+        f"  tracking error, last 10 s   mean {_f(s.get('track_ss_mean_err_m'))} m, "
+        f"max {_f(s.get('track_ss_max_err_m'))} m",
+    ]
+    ph = sc.get("phases", [])
+    if ph:
+        lines.append("  max error per mass phase    " + ", ".join(
+            f"{p['m_true_kg']:.2f} kg: {p['max_err_m']:.3f} m" for p in ph))
+    if sc.get("m_hat_final_kg") is not None:
+        rel = sc.get("m_hat_rel_err") or 0.0
+        lines.append(f"  m_hat vs true mass          {sc['m_hat_final_kg']:.3f} kg vs "
+                     f"{sc['m_true_final_kg']:.3f} kg ({100 * rel:+.1f}%)")
+    lines.append(f"  peak thrust vs bounds       {_f(s.get('max_thrust_n'))} N; rigorous "
+                 f"{_f(s.get('thrust_bound_rigorous_n'))} N, (28) "
+                 f"{_f(s.get('thrust_bound_paper_n'))} N; clips {s.get('thrust_clips')}")
+    lines.append(f"  link                        {s.get('states_received')} states, "
+                 f"{s.get('setpoints_sent')} setpoints, latency p50 "
+                 f"{_f(s.get('tick_latency_p50_ms'))} ms, p99 "
+                 f"{_f(s.get('tick_latency_p99_ms'))} ms, missed ticks {s.get('missed_ticks')}")
+    lines.append(f"  wall time                   {wall:.1f} s for {sim_t:.1f} s of tracking "
+                 f"log")
+    lines.append(f"  files in {out}/             flight.csv, summary.json, telemetry.tlog, "
+                 f"truth.csv, " + ", ".join(f.name for f in figs))
+    print("\n".join(lines))

@@ -1,0 +1,1442 @@
+"""The flight state machine, the reference plan around the trajectory, and the dialects.
+
+Pure: no sockets, no clock, no pymavlink. The runner owns the link and the clock;
+once per loop iteration it gathers what it has observed into an
+:class:`Observation` and calls :meth:`MissionFSM.step`, which returns a
+:class:`Step`: the actions to send now, whether to stream setpoints, which
+reference to fly, and, at the end, the exit code and reason.
+
+How to drive it (the runner's contract)
+---------------------------------------
+
+1. ``fsm = MissionFSM(mission, preflight.check(mission, plant_thrust))``.
+2. Every iteration (at least every 50 ms, also when no message arrived): read every
+   message once and dispatch it, build an ``Observation`` and call
+   ``step = fsm.step(obs)``. Then, in this order:
+
+   * send each of ``step.actions`` to the target autopilot (``mission.link``):
+     :class:`SendCommandLong`, :class:`SendSetMode`, :class:`RequestMessage` and
+     :class:`SetMessageInterval` are COMMAND_LONGs (``a.command_long()`` gives
+     ``(command, params)``; confirmation 0); :class:`SetParam` is PARAM_SET,
+     :class:`RequestParam` is PARAM_REQUEST_READ (param_index -1). The FSM retries
+     by itself: send every action exactly once.
+   * for each state message that arrives while ``step.stream_setpoints`` is true:
+     ``ref = step.plan.update(state.t_s)`` (vehicle clock), one controller step,
+     one setpoint. While it is false, send no setpoint at all (there is no hidden
+     resend: a hung companion stops commanding).
+   * ``if step.done: return step.exit_code`` (print ``step.exit_reason``).
+3. ``step.events`` are human-readable lines worth logging (phase changes, warnings).
+
+Observation fields are of two kinds. *Latest* values, passed on every call:
+``heartbeat`` (only the target autopilot component's) and ``heartbeat_rx_s``,
+``autopilot_version``, ``state_time_s`` (the vehicle's timestamp of the latest state),
+``state_rx_s``, ``pos_ned_m``, ``yaw_rad``, ``landed_state``, ``armed``,
+``interrupt_requested`` (sticky once Ctrl-C was pressed), ``safety_violation``
+(e.g. from :func:`check_safety` on the latest state, None when fine). *Since the last
+call*: ``acks`` ((command, result) pairs of COMMAND_ACK) and ``param_values``
+(PARAM_VALUE name -> value). ``now_s`` and every ``*_rx_s`` are on the runner's
+monotonic clock; timeouts use them. Plan phases use ``state_time_s``.
+:class:`ObservationBuilder` keeps this bookkeeping for a runner (``observe(msg, rx_s)``
+for pymavlink-like messages, ``build(now_s, state)``).
+
+The plan (``step.plan``, a :class:`ReferencePlan`) is built when PRIME starts, from
+where the vehicle stands, and scheduled on the vehicle clock when the vehicle is
+seen armed; before that it is the start rest point at every time, so the reference
+never jumps. Use ``step.plan`` rather than building one: the machine's TAKEOFF /
+TRACK / DESCEND boundaries are that plan's.
+
+Phases
+------
+
+WAIT_HEARTBEAT -> DETECT (AUTOPILOT_VERSION, optional) -> REQUEST_STREAMS
+(SET_MESSAGE_INTERVAL, failures are warnings) -> WAIT_STATE -> PREFLIGHT -> CONFIGURE
+(ArduPilot: GUID_OPTIONS bit 3) -> PRIME (``prime_s`` of setpoints) -> SET_MODE
+(OFFBOARD / GUIDED_NOGPS) -> ARM -> TAKEOFF -> TRACK -> DESCEND -> LAND (the
+autopilot's land mode) -> WAIT_DISARM -> RESTORE (GUID_OPTIONS back) -> DONE.
+With ``landing.autopilot_land: false`` DESCEND ends on the ground and TOUCHDOWN
+waits for ``landed_state`` ON_GROUND, then disarms. Side phases: REENTER (offboard
+left on its own, ``safety.reenter_offboard``), HOLD and KILL (safety actions).
+Every failure passes through RESTORE when a parameter was changed and the link is
+up, and ends in FAILED with an :class:`Outcome`.
+
+REQUEST_STREAMS asks for ``FsmOptions.state_msg_ids`` (default ODOMETRY) at the
+controller's rate and EXTENDED_SYS_STATE at 10 Hz.
+
+Abnormal ends (``Step.outcome``; exit codes 0 ok, 1 failure, 2 refused/config,
+3 link, 130 interrupted): ``interrupt_requested`` in the air hands over to the
+autopilot's land mode and still ends with 130 once disarmed (before takeoff it just
+stops); no heartbeat for ``link.heartbeat_timeout_s`` ends at once with 3 (one
+best-effort land request if armed); a ``safety_violation`` or a state older than
+``safety.state_timeout_s`` in the air runs ``safety.action`` (hold / land / stop =
+force disarm); the autopilot leaving offboard on its own stops the stream at once
+and ends ("offboard lost") unless ``safety.reenter_offboard`` (never into a land /
+RTL failsafe, at most ``max_reentries``).
+
+Commands are retried (3 tries, 1 s apart by default). A COMMAND_ACK with
+DENIED / FAILED / UNSUPPORTED / CANCELLED fails the phase, naming the result;
+TEMPORARILY_REJECTED is retried; IN_PROGRESS waits. Mode and arm changes count
+as done when the heartbeat shows them (an ACCEPTED ack alone waits for that up to
+``confirm_timeout_s``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from typing import TYPE_CHECKING, NamedTuple
+
+from offboard.trajectory import Hover, Sequence, Transition, from_config
+from offboard.types import Reference, Vec3, VehicleState
+
+if TYPE_CHECKING:
+    from offboard.config import Mission, SafetyConfig
+    from offboard.preflight import PreflightReport
+
+# --------------------------------------------------------------------------- MAVLink numbers
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+ARM_FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM: force (disarm in the air)
+
+MSG_ATTITUDE_QUATERNION = 31
+MSG_LOCAL_POSITION_NED = 32
+MSG_AUTOPILOT_VERSION = 148
+MSG_EXTENDED_SYS_STATE = 245
+MSG_ODOMETRY = 331
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
+MAV_RESULT_CANCELLED = 6
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+                4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY",
+                8: "COMMAND_INT_ONLY", 9: "COMMAND_UNSUPPORTED_MAV_FRAME"}
+
+MAV_LANDED_STATE_UNDEFINED = 0
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+MAV_LANDED_STATE_LANDING = 4
+
+MAV_PARAM_TYPE_INT32 = 6
+GUID_OPTIONS = "GUID_OPTIONS"
+GUID_OPTIONS_THRUST_AS_THRUST = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
+
+# --------------------------------------------------------------------------- dialects
+
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+                  7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
+                      8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
+PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
+PX4_AUTO_LOITER, PX4_AUTO_RTL, PX4_AUTO_LAND = 3, 5, 6
+
+COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
+                6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
+                15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB",
+                20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
+                25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
+COPTER_GUIDED, COPTER_LOITER, COPTER_LAND, COPTER_GUIDED_NOGPS = 4, 5, 9, 20
+_COPTER_LAND_LIKE = frozenset({6, 9, 21, 27})  # RTL, LAND, SMART_RTL, AUTO_RTL
+
+Dialect = str  # "px4" | "ardupilot"
+
+
+def dialect_of(autopilot: int | str) -> Dialect | None:
+    """``"px4"`` / ``"ardupilot"`` from a MAV_AUTOPILOT number or a name; None if neither."""
+    if isinstance(autopilot, str):
+        return autopilot if autopilot in ("px4", "ardupilot") else None
+    if autopilot == MAV_AUTOPILOT_PX4:
+        return "px4"
+    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return "ardupilot"
+    return None
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's HEARTBEAT.custom_mode: ``main << 16 | sub << 24``."""
+    return ((main & 0xFF) << 16) | ((sub & 0xFF) << 24)
+
+
+def px4_decode(custom_mode: int) -> tuple[int, int]:
+    """(main, sub) of a PX4 custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def mode_name(autopilot: int | str, custom_mode: int) -> str:
+    """Human name of a mode: ``OFFBOARD``, ``AUTO.LAND``, ``GUIDED_NOGPS``, ``mode 42``..."""
+    d = dialect_of(autopilot)
+    if d == "px4":
+        main, sub = px4_decode(custom_mode)
+        name = PX4_MAIN_MODES.get(main, f"MAIN{main}")
+        if main == PX4_MAIN_AUTO:
+            return f"{name}.{PX4_AUTO_SUB_MODES.get(sub, f'SUB{sub}')}"
+        return name
+    if d == "ardupilot":
+        return COPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
+    return f"custom mode {custom_mode}"
+
+
+def is_offboard(autopilot: int | str, custom_mode: int) -> bool:
+    """Whether the mode takes our setpoints: PX4 OFFBOARD, ArduCopter GUIDED / GUIDED_NOGPS."""
+    d = dialect_of(autopilot)
+    if d == "px4":
+        return px4_decode(custom_mode)[0] == PX4_MAIN_OFFBOARD
+    if d == "ardupilot":
+        return custom_mode in (COPTER_GUIDED, COPTER_GUIDED_NOGPS)
+    return False
+
+
+def is_land_like(autopilot: int | str, custom_mode: int) -> bool:
+    """Land or return-to-launch modes (an autopilot failsafe we must not fight)."""
+    d = dialect_of(autopilot)
+    if d == "px4":
+        main, sub = px4_decode(custom_mode)
+        return main == PX4_MAIN_AUTO and sub in (PX4_AUTO_RTL, PX4_AUTO_LAND)
+    if d == "ardupilot":
+        return custom_mode in _COPTER_LAND_LIKE
+    return False
+
+
+def _is_land(d: Dialect, custom_mode: int) -> bool:
+    if d == "px4":
+        return px4_decode(custom_mode) == (PX4_MAIN_AUTO, PX4_AUTO_LAND)
+    return custom_mode == COPTER_LAND
+
+
+def _is_hold(d: Dialect, custom_mode: int) -> bool:
+    if d == "px4":
+        return px4_decode(custom_mode) == (PX4_MAIN_AUTO, PX4_AUTO_LOITER)
+    return custom_mode == COPTER_LOITER
+
+
+# --------------------------------------------------------------------------- actions
+
+_NAN = float("nan")
+Params7 = tuple[float, float, float, float, float, float, float]
+
+
+_ZEROS7: Params7 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SendCommandLong:
+    """A COMMAND_LONG to the target autopilot (``confirmation`` as sent: 0)."""
+
+    command: int
+    params: Params7 = _ZEROS7
+    label: str = ""
+    confirmation: int = 0
+
+    def command_long(self) -> tuple[int, Params7]:
+        """(command, params) of the COMMAND_LONG to send."""
+        return self.command, self.params
+
+
+@dataclass(frozen=True, init=False)
+class SendSetMode(SendCommandLong):
+    """MAV_CMD_DO_SET_MODE: params PX4 (1, main, sub), ArduPilot (1, mode number, 0).
+
+    A :class:`SendCommandLong` like the others; ``custom_mode`` is the packed
+    HEARTBEAT value, should a runner prefer the legacy SET_MODE message.
+    """
+
+    name: str = ""
+    custom_main_mode: int = 0
+    custom_sub_mode: int = 0
+    base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    custom_mode: int = 0
+
+    def __init__(self, name: str, custom_main_mode: int, custom_sub_mode: int = 0,
+                 base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                 custom_mode: int = 0) -> None:
+        for k, v in (("name", name), ("custom_main_mode", custom_main_mode),
+                     ("custom_sub_mode", custom_sub_mode), ("base_mode", base_mode),
+                     ("custom_mode", custom_mode)):
+            object.__setattr__(self, k, v)
+        SendCommandLong.__init__(
+            self, MAV_CMD_DO_SET_MODE,
+            (float(base_mode), float(custom_main_mode), float(custom_sub_mode),
+             0.0, 0.0, 0.0, 0.0), f"mode {name}")
+
+
+@dataclass(frozen=True, init=False)
+class RequestMessage(SendCommandLong):
+    """MAV_CMD_REQUEST_MESSAGE (512), param1 = msg_id."""
+
+    msg_id: int = 0
+
+    def __init__(self, msg_id: int) -> None:
+        object.__setattr__(self, "msg_id", msg_id)
+        SendCommandLong.__init__(self, MAV_CMD_REQUEST_MESSAGE,
+                                 (float(msg_id), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                                 f"request message {msg_id}")
+
+
+@dataclass(frozen=True, init=False)
+class SetMessageInterval(SendCommandLong):
+    """MAV_CMD_SET_MESSAGE_INTERVAL (511), param1 = msg_id, param2 = interval in us."""
+
+    msg_id: int = 0
+    interval_us: int = 0
+
+    def __init__(self, msg_id: int, interval_us: int) -> None:
+        object.__setattr__(self, "msg_id", msg_id)
+        object.__setattr__(self, "interval_us", interval_us)
+        SendCommandLong.__init__(self, MAV_CMD_SET_MESSAGE_INTERVAL,
+                                 (float(msg_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0),
+                                 f"message {msg_id} every {interval_us} us")
+
+
+@dataclass(frozen=True)
+class SetParam:
+    """PARAM_SET; the autopilot answers with a PARAM_VALUE echo."""
+
+    name: str
+    value: float
+    param_type: int = MAV_PARAM_TYPE_INT32
+
+
+@dataclass(frozen=True)
+class RequestParam:
+    """PARAM_REQUEST_READ by name (param_index = -1)."""
+
+    name: str
+
+
+Action = SendCommandLong | SetParam | RequestParam
+"""Everything the machine asks for. SendSetMode, RequestMessage and SetMessageInterval
+are SendCommandLongs: a runner sends every command the same way."""
+
+
+def offboard_mode(d: Dialect) -> SendSetMode:
+    """The mode that takes our setpoints: PX4 OFFBOARD (6), ArduCopter GUIDED_NOGPS (20)."""
+    if d == "px4":
+        return SendSetMode("OFFBOARD", PX4_MAIN_OFFBOARD, 0,
+                           custom_mode=px4_custom_mode(PX4_MAIN_OFFBOARD))
+    return SendSetMode("GUIDED_NOGPS", COPTER_GUIDED_NOGPS, custom_mode=COPTER_GUIDED_NOGPS)
+
+
+def land_mode(d: Dialect) -> SendSetMode:
+    """The autopilot's land mode: PX4 AUTO.LAND (4, 6), ArduCopter LAND (9)."""
+    if d == "px4":
+        return SendSetMode("AUTO.LAND", PX4_MAIN_AUTO, PX4_AUTO_LAND,
+                           custom_mode=px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LAND))
+    return SendSetMode("LAND", COPTER_LAND, custom_mode=COPTER_LAND)
+
+
+def hold_mode(d: Dialect) -> SendSetMode:
+    """The autopilot's hold: PX4 AUTO.LOITER (4, 3), ArduCopter LOITER (5)."""
+    if d == "px4":
+        return SendSetMode("AUTO.LOITER", PX4_MAIN_AUTO, PX4_AUTO_LOITER,
+                           custom_mode=px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LOITER))
+    return SendSetMode("LOITER", COPTER_LOITER, custom_mode=COPTER_LOITER)
+
+
+def _arm(arm: bool, force: bool = False) -> SendCommandLong:
+    return SendCommandLong(MAV_CMD_COMPONENT_ARM_DISARM,
+                           (1.0 if arm else 0.0, float(ARM_FORCE_MAGIC) if force else 0.0,
+                            0.0, 0.0, 0.0, 0.0, 0.0),
+                           "arm" if arm else ("kill" if force else "disarm"))
+
+
+NAV_LAND = SendCommandLong(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, _NAN, _NAN, _NAN, _NAN), "land")
+"""MAV_CMD_NAV_LAND here (yaw, lat, lon, alt NaN: where the vehicle is)."""
+
+# --------------------------------------------------------------------------- inputs / outputs
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """The target autopilot's HEARTBEAT."""
+
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int = 3
+    type: int = 2
+
+    @property
+    def armed(self) -> bool:
+        """MAV_MODE_FLAG_SAFETY_ARMED."""
+        return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class AutopilotVersion(NamedTuple):
+    """The parts of AUTOPILOT_VERSION we keep (a NamedTuple: JSON-able as a list)."""
+
+    flight_sw_version: int = 0
+    capabilities: int = 0
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the runner has seen; see the module docstring for which fields are latest."""
+
+    now_s: float
+    heartbeat: Heartbeat | None = None
+    heartbeat_rx_s: float | None = None
+    autopilot_version: AutopilotVersion | None = None
+    acks: tuple[tuple[int, int], ...] = ()
+    param_values: Mapping[str, float] = field(default_factory=dict)
+    state_time_s: float | None = None
+    state_rx_s: float | None = None
+    pos_ned_m: Vec3 | None = None
+    yaw_rad: float | None = None
+    landed_state: int | None = None
+    armed: bool | None = None  # None: from heartbeat.base_mode
+    interrupt_requested: bool = False
+    safety_violation: str | None = None
+
+    def is_armed(self) -> bool:
+        """``armed`` if given, else the heartbeat's armed flag (False without a heartbeat)."""
+        if self.armed is not None:
+            return self.armed
+        return self.heartbeat is not None and self.heartbeat.armed
+
+
+MAV_AUTOPILOT_INVALID = 8
+
+
+class ObservationBuilder:
+    """Keeps what the runner reads and turns it into :class:`Observation` s.
+
+    Latest values stay until replaced; acks and parameter values are handed out
+    once (``build`` drains them). Pure: every time is given by the caller. Set
+    ``interrupt_requested`` (sticky) and ``safety_violation`` directly.
+    ``observe(msg, rx_s)`` takes a pymavlink-like message (``get_type()`` and its
+    fields, duck-typed: nothing here imports pymavlink) and keeps HEARTBEAT (of the
+    target only, and never one with MAV_AUTOPILOT_INVALID), COMMAND_ACK,
+    PARAM_VALUE, AUTOPILOT_VERSION and EXTENDED_SYS_STATE; state messages go
+    through ``on_state`` (or ``build(now, state)``).
+    """
+
+    def __init__(self, target_sysid: int | None = None,
+                 target_compid: int | None = None) -> None:
+        self.target_sysid, self.target_compid = target_sysid, target_compid
+        self.heartbeat: Heartbeat | None = None
+        self.heartbeat_rx_s: float | None = None
+        self.autopilot_version: AutopilotVersion | None = None
+        self.state: VehicleState | None = None
+        self.state_rx_s: float | None = None
+        self.landed_state: int | None = None
+        self.interrupt_requested = False
+        self.safety_violation: str | None = None
+        self._acks: list[tuple[int, int]] = []
+        self._params: dict[str, float] = {}
+
+    def on_heartbeat(self, hb: Heartbeat, rx_s: float) -> None:
+        self.heartbeat, self.heartbeat_rx_s = hb, rx_s
+
+    def on_ack(self, command: int, result: int) -> None:
+        self._acks.append((int(command), int(result)))
+
+    def on_param(self, name: str, value: float) -> None:
+        self._params[name] = float(value)
+
+    def on_autopilot_version(self, v: AutopilotVersion) -> None:
+        self.autopilot_version = v
+
+    def on_landed_state(self, landed_state: int) -> None:
+        self.landed_state = int(landed_state)
+
+    def on_state(self, state: VehicleState, rx_s: float) -> None:
+        self.state, self.state_rx_s = state, rx_s
+
+    def observe(self, msg: object, rx_s: float) -> bool:
+        """Keep what matters of one message; True if it was used."""
+        t = msg.get_type()  # type: ignore[attr-defined]
+        src = getattr(msg, "get_srcSystem", None)
+        if self.target_sysid is not None and src is not None and src() != self.target_sysid:
+            return False
+        if t == "HEARTBEAT":
+            comp = getattr(msg, "get_srcComponent", None)
+            if self.target_compid and comp is not None and comp() != self.target_compid:
+                return False
+            if msg.autopilot == MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
+                return False
+            self.on_heartbeat(Heartbeat(msg.autopilot, msg.base_mode,  # type: ignore[attr-defined]
+                                        msg.custom_mode, msg.system_status,  # type: ignore[attr-defined]
+                                        msg.type), rx_s)  # type: ignore[attr-defined]
+        elif t == "COMMAND_ACK":
+            self.on_ack(msg.command, msg.result)  # type: ignore[attr-defined]
+        elif t == "PARAM_VALUE":
+            name = msg.param_id  # type: ignore[attr-defined]
+            if isinstance(name, bytes):
+                name = name.decode("ascii", "replace")
+            self.on_param(name.rstrip("\x00"), msg.param_value)  # type: ignore[attr-defined]
+        elif t == "AUTOPILOT_VERSION":
+            self.on_autopilot_version(AutopilotVersion(
+                msg.flight_sw_version, msg.capabilities))  # type: ignore[attr-defined]
+        elif t == "EXTENDED_SYS_STATE":
+            self.on_landed_state(msg.landed_state)  # type: ignore[attr-defined]
+        else:
+            return False
+        return True
+
+    def build(self, now_s: float, state: VehicleState | None = None,
+              state_age_s: float | None = None) -> Observation:
+        """The observation at ``now_s``; a ``state`` given here was received
+        ``state_age_s`` ago (default: now)."""
+        if state is not None:
+            self.on_state(state, now_s - (state_age_s or 0.0))
+        st = self.state
+        yaw = None
+        if st is not None:
+            r = st.rot_body_to_ned
+            yaw = math.atan2(r[3], r[0])
+        obs = Observation(
+            now_s=now_s, heartbeat=self.heartbeat, heartbeat_rx_s=self.heartbeat_rx_s,
+            autopilot_version=self.autopilot_version, acks=tuple(self._acks),
+            param_values=dict(self._params),
+            state_time_s=None if st is None else st.t_s, state_rx_s=self.state_rx_s,
+            pos_ned_m=None if st is None else st.pos_ned_m, yaw_rad=yaw,
+            landed_state=self.landed_state, interrupt_requested=self.interrupt_requested,
+            safety_violation=self.safety_violation,
+        )
+        self._acks.clear()
+        self._params.clear()
+        return obs
+
+
+class Phase(str, Enum):
+    """Where the flight is."""
+
+    WAIT_HEARTBEAT = "wait_heartbeat"
+    DETECT = "detect"
+    REQUEST_STREAMS = "request_streams"
+    WAIT_STATE = "wait_state"
+    PREFLIGHT = "preflight"
+    CONFIGURE = "configure"
+    PRIME = "prime"
+    SET_MODE = "set_mode"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    TRACK = "track"
+    DESCEND = "descend"
+    TOUCHDOWN = "touchdown"
+    REENTER = "reenter"
+    HOLD = "hold"
+    KILL = "kill"
+    LAND = "land"
+    WAIT_DISARM = "wait_disarm"
+    RESTORE = "restore"
+    DONE = "done"
+    FAILED = "failed"
+
+
+class Outcome(str, Enum):
+    """Why the flight ended; ``value`` starts the exit reason."""
+
+    COMPLETED = "completed"
+    NO_HEARTBEAT = "no heartbeat"
+    UNSUPPORTED_AUTOPILOT = "unsupported autopilot"
+    NO_STATE = "no state"
+    PREFLIGHT_REFUSED = "preflight refused"
+    CONFIGURE_FAILED = "configure failed"
+    MODE_REJECTED = "mode rejected"
+    ARM_REJECTED = "arm rejected"
+    LAND_REJECTED = "land rejected"
+    DISARMED = "disarmed in flight"
+    NOT_DISARMED = "not disarmed"
+    RESTORE_FAILED = "restore failed"
+    LINK_LOST = "link lost"
+    INTERRUPTED = "interrupted"
+    SAFETY = "safety"
+    OFFBOARD_LOST = "offboard lost"
+
+
+EXIT_CODES = {
+    Outcome.COMPLETED: 0, Outcome.NO_HEARTBEAT: 3, Outcome.UNSUPPORTED_AUTOPILOT: 2,
+    Outcome.NO_STATE: 1, Outcome.PREFLIGHT_REFUSED: 2, Outcome.CONFIGURE_FAILED: 1,
+    Outcome.MODE_REJECTED: 1, Outcome.ARM_REJECTED: 1, Outcome.LAND_REJECTED: 1,
+    Outcome.DISARMED: 1, Outcome.NOT_DISARMED: 1, Outcome.RESTORE_FAILED: 1,
+    Outcome.LINK_LOST: 3, Outcome.INTERRUPTED: 130, Outcome.SAFETY: 1, Outcome.OFFBOARD_LOST: 1,
+}
+
+
+@dataclass(frozen=True)
+class Step:
+    """What the runner does after one call. ``exit_code`` is None until ``done``."""
+
+    phase: Phase
+    actions: tuple[Action, ...] = ()
+    stream_setpoints: bool = False
+    reference_phase: str | None = None  # 'hold_start' | 'takeoff' | 'track' | 'descend'
+    plan: ReferencePlan | None = None
+    done: bool = False
+    exit_code: int | None = None
+    exit_reason: str = ""
+    outcome: Outcome | None = None
+    events: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class FsmOptions:
+    """Timeouts and stream choices of the state machine (defaults fit PX4 and ArduPilot)."""
+
+    command_tries: int = 3
+    command_interval_s: float = 1.0
+    confirm_timeout_s: float = 3.0  # after ACCEPTED, for the heartbeat to show the change
+    in_progress_timeout_s: float = 10.0
+    connect_timeout_s: float | None = None  # None: link.heartbeat_timeout_s
+    wait_state_timeout_s: float = 5.0
+    state_msg_ids: tuple[int, ...] = (MSG_ODOMETRY,)  # one message, one timestamp
+    aux_streams: tuple[tuple[int, float], ...] = ((MSG_EXTENDED_SYS_STATE, 10.0),)
+    touchdown_timeout_s: float = 10.0
+    disarm_timeout_s: float = 60.0
+    max_reentries: int = 3
+
+
+# --------------------------------------------------------------------------- reference plan
+
+GROUND_OFFSET_M = 0.05
+"""The start and touchdown references sit this far *below* the ground point (NED +z), so
+that on the ground the controller presses the vehicle down instead of hovering it at the
+height where it stands: no hop at arming, and a firm touchdown."""
+
+
+def _rest(p: Vec3, yaw: float = 0.0) -> Reference:
+    return Reference(0.0, p, yaw_rad=yaw)
+
+
+@dataclass(frozen=True)
+class ReferencePlan:
+    """Hold at the start, C4 takeoff, the trajectory, C4 descent, rest: one C4 reference.
+
+    Times are on the vehicle's clock. Before ``t0_s`` (and always while ``t0_s`` is
+    inf, i.e. not scheduled yet) it is the start rest state. Boundaries:
+    ``t0_s`` hold begins, ``t_takeoff_s`` the takeoff transition begins,
+    ``t_track_s`` the trajectory (at its own t = 0), ``t_descend_s`` the landing
+    transition, ``t_end_s`` the rest at ``end.pos_ned_m`` (held from then on).
+    """
+
+    name: str
+    ground_ned_m: Vec3
+    start: Reference
+    end: Reference
+    t0_s: float
+    hold_s: float
+    takeoff_s: float
+    track_s: float
+    landing_s: float
+    sequence: Sequence = field(repr=False)
+    duration_s: float | None = None  # Trajectory protocol: t_end_s
+
+    @property
+    def t_takeoff_s(self) -> float:
+        return self.t0_s + self.hold_s
+
+    @property
+    def t_track_s(self) -> float:
+        return self.t0_s + self.hold_s + self.takeoff_s
+
+    @property
+    def t_descend_s(self) -> float:
+        return self.t_track_s + self.track_s
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t_descend_s + self.landing_s
+
+    @property
+    def scheduled(self) -> bool:
+        return math.isfinite(self.t0_s)
+
+    @property
+    def trajectory(self) -> ReferencePlan:
+        """The plan itself (it is a Trajectory), for callers that expect ``.trajectory``."""
+        return self
+
+    def at(self, t0_s: float) -> ReferencePlan:
+        """The same plan starting its hold at ``t0_s``."""
+        return replace(self, t0_s=t0_s, duration_s=t0_s + self.hold_s + self.takeoff_s
+                       + self.track_s + self.landing_s)
+
+    def update(self, t_s: float) -> Reference:
+        """Reference at vehicle time ``t_s``."""
+        tau = t_s - self.t0_s
+        if not tau > 0.0:
+            return self.start._replace(t_s=t_s)
+        return self.sequence.update(tau)._replace(t_s=t_s)
+
+    def phase_at(self, t_s: float) -> str:
+        """'hold_start' | 'takeoff' | 'track' | 'descend' | 'done' at vehicle time ``t_s``."""
+        if not t_s >= self.t0_s:
+            return "hold_start"
+        if t_s < self.t_track_s:
+            return "takeoff"
+        if t_s < self.t_descend_s:
+            return "track"
+        if t_s < self.t_end_s:
+            return "descend"
+        return "done"
+
+
+def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = math.inf, *,
+                         start_yaw_rad: float | None = None,
+                         ground_offset_m: float = GROUND_OFFSET_M) -> ReferencePlan:
+    """The whole reference of a flight from where the vehicle stands.
+
+    Rest at the start point (``start_pos_ned_m`` moved ``ground_offset_m`` down) for
+    ``takeoff.hold_s`` from ``t0_s``; a :class:`~offboard.trajectory.Transition` over
+    ``takeoff.duration_s`` to the trajectory's full state (position to snap) at its
+    t = 0; the trajectory for ``duration_s``; a Transition over ``landing.duration_s``
+    from its state at ``duration_s`` to rest ``landing.descend_to_m`` above the start
+    ground point (or, with ``landing.autopilot_land: false``, to the start point again,
+    just below the ground). C4 everywhere. ``start_yaw_rad`` defaults to the
+    trajectory's yaw at t = 0. ``t0_s = inf`` leaves the plan unscheduled (the start
+    rest state at every time); schedule it with :meth:`ReferencePlan.at`.
+    """
+    traj = from_config(mission.trajectory)
+    gx, gy, gz = (float(c) for c in start_pos_ned_m)
+    r0 = traj.update(0.0)
+    yaw0 = r0.yaw_rad if start_yaw_rad is None else float(start_yaw_rad)
+    start = _rest((gx, gy, gz + ground_offset_m), yaw0)
+    r1 = traj.update(mission.duration_s)
+    if mission.landing.autopilot_land:
+        end_p = (gx, gy, gz - mission.landing.descend_to_m)
+    else:
+        end_p = (gx, gy, gz + ground_offset_m)
+    end = _rest(end_p, r1.yaw_rad)
+    hold, up, down = mission.takeoff.hold_s, mission.takeoff.duration_s, mission.landing.duration_s
+    segs: list[tuple[float, object]] = []
+    if hold > 0.0:
+        segs.append((0.0, Hover(start.pos_ned_m, yaw0)))
+    segs.append((hold, Transition(start, r0._replace(t_s=0.0), 0.0, up)))
+    segs.append((hold + up, traj))
+    segs.append((hold + up + mission.duration_s, Transition(r1, end, 0.0, down)))
+    seq = Sequence(segs)  # type: ignore[arg-type]
+    plan = ReferencePlan(
+        name=f"plan({traj.name})", ground_ned_m=(gx, gy, gz), start=start, end=end,
+        t0_s=math.inf, hold_s=hold, takeoff_s=up, track_s=mission.duration_s,
+        landing_s=down, sequence=seq, duration_s=math.inf,
+    )
+    return plan.at(t0_s) if math.isfinite(t0_s) else plan
+
+
+# --------------------------------------------------------------------------- safety monitor
+
+
+def check_safety(safety: SafetyConfig, state: VehicleState) -> str | None:
+    """The first limit ``state`` breaks (tilt, speed, body rate, geofence), or None.
+
+    The state timeout is the state machine's own job (it sees the receive times).
+    """
+    r22 = state.rot_body_to_ned[8]
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, r22))))
+    if tilt > safety.max_tilt_deg:
+        return f"tilt {tilt:.1f} deg > safety.max_tilt_deg = {safety.max_tilt_deg:g}"
+    v = math.hypot(*state.vel_ned_m_s)
+    if v > safety.max_speed_m_s:
+        return f"speed {v:.2f} m/s > safety.max_speed_m_s = {safety.max_speed_m_s:g}"
+    w = math.hypot(*state.omega_frd_rad_s)
+    if w > safety.max_rate_rad_s:
+        return f"body rate {w:.2f} rad/s > safety.max_rate_rad_s = {safety.max_rate_rad_s:g}"
+    return safety.geofence.violation(state.pos_ned_m)
+
+
+# --------------------------------------------------------------------------- the machine
+
+
+class _Exchange:
+    """One request with retries, answered by an ack and/or a confirming observation.
+
+    ``ack_command`` None: no COMMAND_ACK (parameters); only ``confirmed`` ends it.
+    ``needs_confirm``: an ACCEPTED ack alone is not enough; wait for ``confirmed``.
+    """
+
+    def __init__(self, action: Action, what: str, ack_command: int | None, needs_confirm: bool,
+                 opts: FsmOptions, step_index: int) -> None:
+        self.action, self.what = action, what
+        self.ack_command, self.needs_confirm = ack_command, needs_confirm
+        self.opts = opts
+        self.created = step_index
+        self.sent = 0
+        self.last_s = -math.inf
+        self.accepted_s: float | None = None
+        self.in_progress_s: float | None = None
+        self.last_result: int | None = None
+
+    def update(self, now: float, acks: tuple[tuple[int, int], ...], confirmed: bool,
+               step_index: int, out: list[Action]) -> tuple[str, str]:
+        """('ok' | 'wait' | 'fail', why); appends what to send to ``out``."""
+        if confirmed:
+            return "ok", ""
+        if step_index > self.created and self.ack_command is not None:
+            for cmd, res in acks:
+                if cmd != self.ack_command:
+                    continue
+                self.last_result = res
+                if res == MAV_RESULT_ACCEPTED:
+                    if self.accepted_s is None:
+                        self.accepted_s = now
+                elif res == MAV_RESULT_IN_PROGRESS:
+                    self.in_progress_s = now
+                elif res != MAV_RESULT_TEMPORARILY_REJECTED:
+                    return "fail", f"{self.what}: {RESULT_NAMES.get(res, f'result {res}')}"
+        if self.accepted_s is not None:
+            if not self.needs_confirm:
+                return "ok", ""
+            if now - self.accepted_s > self.opts.confirm_timeout_s:
+                return "fail", (f"{self.what}: ACCEPTED but not seen in effect within "
+                                f"{self.opts.confirm_timeout_s:g} s")
+            return "wait", ""
+        if (self.in_progress_s is not None
+                and now - self.in_progress_s < self.opts.in_progress_timeout_s):
+            return "wait", ""
+        if now - self.last_s >= self.opts.command_interval_s:
+            if self.sent >= self.opts.command_tries:
+                last = ("no answer" if self.last_result is None
+                        else f"last answer {RESULT_NAMES.get(self.last_result, self.last_result)}")
+                return "fail", (f"{self.what}: {last} after {self.sent} tries "
+                                f"{self.opts.command_interval_s:g} s apart")
+            out.append(self.action)
+            self.sent += 1
+            self.last_s = now
+        return "wait", ""
+
+
+_STREAMING = frozenset({Phase.PRIME, Phase.SET_MODE, Phase.ARM, Phase.TAKEOFF, Phase.TRACK,
+                        Phase.DESCEND, Phase.TOUCHDOWN, Phase.REENTER})
+_AIRBORNE = frozenset({Phase.TAKEOFF, Phase.TRACK, Phase.DESCEND, Phase.TOUCHDOWN,
+                       Phase.REENTER})
+_FLYING_PLAN = {"hold_start": Phase.TAKEOFF, "takeoff": Phase.TAKEOFF, "track": Phase.TRACK,
+                "descend": Phase.DESCEND}
+_PRE_ARM = frozenset({Phase.PREFLIGHT, Phase.CONFIGURE, Phase.PRIME, Phase.SET_MODE})
+_WRAP_UP = frozenset({Phase.LAND, Phase.WAIT_DISARM, Phase.HOLD, Phase.KILL, Phase.RESTORE})
+
+
+class MissionFSM:
+    """The flight state machine; see the module docstring for the runner's contract.
+
+    Deterministic: the same observations give the same steps. Attributes worth
+    reading: ``phase``, ``dialect``, ``autopilot_version``, ``plan``, ``outcome``.
+    """
+
+    def __init__(self, mission: Mission, preflight: PreflightReport | None = None,
+                 options: FsmOptions | None = None) -> None:
+        if preflight is None:
+            from offboard.preflight import check
+
+            preflight = check(mission)
+        self.mission = mission
+        self.preflight = preflight
+        self.opts = options or FsmOptions()
+        self.phase = Phase.WAIT_HEARTBEAT
+        self.dialect: Dialect | None = None
+        self.autopilot_version: AutopilotVersion | None = None
+        self.plan: ReferencePlan | None = None
+        self.outcome: Outcome | None = None
+        self.reason = ""
+        self.reentries = 0
+        self._t_start: float | None = None
+        self._since = 0.0
+        self._k = 0  # step index
+        self._ex: _Exchange | None = None
+        self._stage = ""
+        self._queue: list[tuple[int, float]] = []
+        self._guid_old: int | None = None  # GUID_OPTIONS to restore
+        self._guid_new = 0
+        self._pending_old = 0
+        self._param_seen: float | None = None  # last GUID_OPTIONS value the autopilot sent
+        self._land_why = ""
+        self._interrupt_seen = False
+        self._safety_seen = False
+        self._final: Step | None = None
+        self._actions: list[Action] = []
+        self._events: list[str] = []
+        self._stream = False
+        self._obs = Observation(0.0)
+        self.phase_log: list[tuple[float, str]] = []
+        self._last_step: Step | None = None
+
+    # ---------------------------------------------------------------- public
+
+    def step(self, obs: Observation) -> Step:
+        """Advance with what was observed since the last call; see the module docstring."""
+        st = self._step(obs)
+        self._last_step = st
+        return st
+
+    update = step
+
+    @property
+    def done(self) -> bool:
+        return self._final is not None
+
+    @property
+    def exit_code(self) -> int | None:
+        return None if self._final is None else self._final.exit_code
+
+    @property
+    def exit_reason(self) -> str:
+        return self.reason
+
+    @property
+    def streaming(self) -> bool:
+        """Whether the last step asked for setpoints."""
+        return self._last_step is not None and self._last_step.stream_setpoints
+
+    @property
+    def phase_name(self) -> str:
+        return self.phase.value
+
+    @property
+    def autopilot_name(self) -> str | None:
+        return self.dialect
+
+    def _step(self, obs: Observation) -> Step:
+        self._k += 1
+        if self._final is not None:
+            return self._final
+        self._actions, self._events = [], []
+        self._obs = obs
+        if self._t_start is None:
+            self._t_start = obs.now_s
+            self._since = obs.now_s
+            self.phase_log.append((obs.now_s, self.phase.value))
+            self._events.append(f"waiting for a heartbeat on {self.mission.link.url}")
+        if self.phase is not Phase.WAIT_HEARTBEAT:
+            self._check_link()
+        if self._final is None:
+            self._check_interrupt()
+        if self._final is None:
+            self._check_safety()
+        for _ in range(12):  # let a phase hand over to the next within one call
+            if self._final is not None:
+                break
+            before = self.phase
+            getattr(self, "_on_" + self.phase.value)()
+            if self.phase is before:
+                break
+        if self._final is not None:
+            final = self._final
+            if self._actions or self._events:
+                return replace(final, actions=tuple(self._actions), events=tuple(self._events))
+            return final
+        return Step(phase=self.phase, actions=tuple(self._actions),
+                    stream_setpoints=self._stream, reference_phase=self._ref_phase(),
+                    plan=self.plan, events=tuple(self._events))
+
+    # ---------------------------------------------------------------- helpers
+
+    @property
+    def _now(self) -> float:
+        return self._obs.now_s
+
+    def _enter(self, phase: Phase, note: str = "") -> None:
+        self.phase = phase
+        self._since = self._now
+        self._ex = None
+        self._stage = ""
+        self.phase_log.append((self._now, phase.value))
+        self._events.append(f"phase {phase.value}" + (f": {note}" if note else ""))
+
+    def _exchange(self, action: Action, what: str, ack: int | None, confirm: bool,
+                  confirmed: bool) -> tuple[str, str]:
+        if self._ex is None:
+            self._ex = _Exchange(action, what, ack, confirm, self.opts, self._k)
+        return self._ex.update(self._now, self._obs.acks, confirmed, self._k, self._actions)
+
+    def _mode(self) -> int | None:
+        hb = self._obs.heartbeat
+        return None if hb is None else hb.custom_mode
+
+    def _mode_name(self) -> str:
+        m = self._mode()
+        return "unknown" if m is None or self.dialect is None else mode_name(self.dialect, m)
+
+    def _in_offboard(self) -> bool:
+        m = self._mode()
+        return m is not None and self.dialect is not None and is_offboard(self.dialect, m)
+
+    def _fresh(self) -> bool:
+        o = self._obs
+        return (o.state_rx_s is not None and o.state_time_s is not None
+                and self._now - o.state_rx_s <= self.mission.safety.state_timeout_s)
+
+    def _ref_phase(self) -> str | None:
+        if not self._stream or self.plan is None:
+            return None
+        t = self._obs.state_time_s
+        ph = "hold_start" if t is None else self.plan.phase_at(t)
+        return "descend" if ph == "done" else ph
+
+    def _fail(self, outcome: Outcome, why: str) -> None:
+        """Record the failure (the first one wins) and wind down through RESTORE."""
+        if self.outcome is None or self.outcome is Outcome.COMPLETED:
+            self.outcome, self.reason = outcome, why
+        else:
+            self.reason += f"; then {why}"
+        self._stream = False
+        self._enter(Phase.RESTORE, why)
+
+    def _terminate(self) -> None:
+        outcome = self.outcome or Outcome.COMPLETED
+        if outcome is Outcome.COMPLETED and not self.reason:
+            self.reason = "completed: flew the mission, landed and disarmed"
+        self.outcome = outcome
+        self._stream = False
+        phase = Phase.DONE if outcome is Outcome.COMPLETED else Phase.FAILED
+        self.phase = phase
+        self.phase_log.append((self._now, phase.value))
+        self._events.append(f"phase {phase.value}: {self.reason}")
+        self._final = Step(phase=phase, done=True, exit_code=EXIT_CODES[outcome],
+                           exit_reason=self.reason, outcome=outcome, plan=self.plan)
+
+    def _land(self, note: str) -> None:
+        self._stream = True  # keep the vehicle on the reference until the autopilot has it
+        self._enter(Phase.LAND, note)
+
+    def _start_flight(self) -> None:
+        t0 = self._obs.state_time_s
+        assert self.plan is not None and t0 is not None
+        self.plan = self.plan.at(t0)
+        self._events.append(
+            f"plan scheduled: hold from {t0:.3f} s, takeoff {self.plan.t_takeoff_s:.3f} s, "
+            f"track {self.plan.t_track_s:.3f} s, descend {self.plan.t_descend_s:.3f} s, "
+            f"end {self.plan.t_end_s:.3f} s (vehicle clock)")
+        self._enter(Phase.TAKEOFF)
+
+    # ---------------------------------------------------------------- global checks
+
+    def _check_link(self) -> None:
+        o, link = self._obs, self.mission.link
+        age = math.inf if o.heartbeat_rx_s is None else self._now - o.heartbeat_rx_s
+        if age <= link.heartbeat_timeout_s:
+            return
+        why = (f"link lost: no heartbeat for {age:.1f} s (link.heartbeat_timeout_s = "
+               f"{link.heartbeat_timeout_s:g}) on {link.url} in phase {self.phase.value}")
+        if o.is_armed() and self.dialect is not None:
+            self._actions.append(land_mode(self.dialect))  # best effort; no answer expected
+            why += "; sent a land request, the autopilot's failsafe has the vehicle"
+        if self._guid_old is not None:
+            why += f"; {GUID_OPTIONS} not restored to {self._guid_old}"
+        if self.outcome not in (None, Outcome.COMPLETED):
+            why = f"{why} (after {self.reason})"
+        self.outcome, self.reason = Outcome.LINK_LOST, why
+        self._terminate()
+
+    def _check_interrupt(self) -> None:
+        if not self._obs.interrupt_requested or self._interrupt_seen:
+            return
+        self._interrupt_seen = True
+        ph = self.phase
+        if ph in _AIRBORNE or (ph is Phase.ARM and self._obs.is_armed()):
+            self.outcome = Outcome.INTERRUPTED
+            self.reason = f"interrupted in phase {ph.value}: landed by the autopilot"
+            self._land("interrupt requested")
+        elif ph in _WRAP_UP:
+            self._events.append(f"interrupt requested in phase {ph.value}: already winding down")
+        else:
+            self._fail(Outcome.INTERRUPTED, f"interrupted in phase {ph.value}, before takeoff")
+
+    def _check_safety(self) -> None:
+        if self._safety_seen:
+            return
+        ph = self.phase
+        why = self._obs.safety_violation
+        if why is None and ph in _STREAMING and not self._fresh():
+            o = self._obs
+            age = math.inf if o.state_rx_s is None else self._now - o.state_rx_s
+            why = (f"state stale: last state {age:.2f} s ago (safety.state_timeout_s = "
+                   f"{self.mission.safety.state_timeout_s:g})")
+        if why is None:
+            return
+        armed = self._obs.is_armed()
+        if ph in _PRE_ARM or (ph is Phase.ARM and not armed):
+            self._safety_seen = True
+            self._fail(Outcome.SAFETY, f"safety: {why}, in phase {ph.value} before takeoff")
+            return
+        if ph not in _AIRBORNE and ph is not Phase.ARM:
+            return
+        self._safety_seen = True
+        act = self.mission.safety.action
+        self.outcome = Outcome.SAFETY
+        self.reason = f"safety: {why}, in phase {ph.value}; action {act}"
+        if act == "hold":
+            self._stream = True
+            self._enter(Phase.HOLD, why)
+        elif act == "stop":
+            self._stream = False
+            self._enter(Phase.KILL, why)
+        else:
+            self._land(why)
+
+    # ---------------------------------------------------------------- phases
+
+    def _on_wait_heartbeat(self) -> None:
+        o = self._obs
+        if o.heartbeat is not None and o.heartbeat_rx_s is not None:
+            self._enter(Phase.DETECT, f"heartbeat from autopilot type {o.heartbeat.autopilot}")
+            return
+        link = self.mission.link
+        limit = self.opts.connect_timeout_s or link.heartbeat_timeout_s
+        assert self._t_start is not None
+        if self._now - self._t_start > limit:
+            self.outcome = Outcome.NO_HEARTBEAT
+            self.reason = (f"no heartbeat on {link.url} within {limit:g} s (from sysid "
+                           f"{link.target_sysid}, compid {link.target_compid}): is the "
+                           f"autopilot running and sending to this address?")
+            self._terminate()
+
+    def _on_detect(self) -> None:
+        o = self._obs
+        if o.autopilot_version is not None:
+            self.autopilot_version = o.autopilot_version
+        st, why = self._exchange(RequestMessage(MSG_AUTOPILOT_VERSION), "AUTOPILOT_VERSION",
+                                 MAV_CMD_REQUEST_MESSAGE, True, o.autopilot_version is not None)
+        if st == "wait":
+            return
+        if st == "fail":
+            self._events.append(f"no AUTOPILOT_VERSION ({why}); using the heartbeat's type")
+        assert o.heartbeat is not None
+        hb_d = dialect_of(o.heartbeat.autopilot)
+        want = self.mission.autopilot
+        if want != "auto":
+            self.dialect = want
+            if hb_d != want:
+                self._events.append(f"mission sets autopilot: {want}; the heartbeat reports "
+                                    f"autopilot type {o.heartbeat.autopilot}: using {want}")
+        elif hb_d is None:
+            self.outcome = Outcome.UNSUPPORTED_AUTOPILOT
+            self.reason = (f"unsupported autopilot: the heartbeat reports MAV_AUTOPILOT "
+                           f"{o.heartbeat.autopilot} (PX4 is {MAV_AUTOPILOT_PX4}, ArduPilot "
+                           f"{MAV_AUTOPILOT_ARDUPILOTMEGA}); set autopilot: px4 or ardupilot "
+                           f"in the mission to force a dialect")
+            self._terminate()
+            return
+        else:
+            self.dialect = hb_d
+        self._queue = [(m, self.mission.rate_hz) for m in self.opts.state_msg_ids]
+        self._queue += list(self.opts.aux_streams)
+        self._enter(Phase.REQUEST_STREAMS, f"dialect {self.dialect}")
+
+    def _on_request_streams(self) -> None:
+        while self._queue:
+            msg_id, hz = self._queue[0]
+            act = SetMessageInterval(msg_id, max(1, int(round(1e6 / hz))))
+            st, why = self._exchange(act, f"SET_MESSAGE_INTERVAL {msg_id} at {hz:g} Hz",
+                                     MAV_CMD_SET_MESSAGE_INTERVAL, False, False)
+            if st == "wait":
+                return
+            if st == "fail":
+                self._events.append(f"warning: {why}; continuing")
+            self._queue.pop(0)
+            self._ex = None
+        self._enter(Phase.WAIT_STATE)
+
+    def _on_wait_state(self) -> None:
+        if self._fresh() and self._obs.pos_ned_m is not None:
+            self._enter(Phase.PREFLIGHT)
+            return
+        if self._now - self._since > self.opts.wait_state_timeout_s:
+            ids = ", ".join(str(m) for m in self.opts.state_msg_ids)
+            self._fail(Outcome.NO_STATE,
+                       f"no state: no fresh vehicle state (messages {ids}) within "
+                       f"{self.opts.wait_state_timeout_s:g} s of requesting the streams")
+
+    def _on_preflight(self) -> None:
+        r, o = self.preflight, self._obs
+        for w in r.warnings:
+            self._events.append(f"preflight warning: {w}")
+        if not r.ok:
+            self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + " ".join(
+                x if x.endswith(".") else x + "." for x in r.reasons))
+            return
+        if o.is_armed():
+            self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: the vehicle is already "
+                       "armed; this app only takes off from a disarmed vehicle on the ground")
+            return
+        if o.landed_state in (MAV_LANDED_STATE_IN_AIR, MAV_LANDED_STATE_TAKEOFF):
+            self._fail(Outcome.PREFLIGHT_REFUSED, f"preflight refused: the vehicle reports "
+                       f"landed_state {o.landed_state} (in the air), not on the ground")
+            return
+        self._enter(Phase.CONFIGURE if self.dialect == "ardupilot" else Phase.PRIME)
+
+    def _on_configure(self) -> None:
+        pv = self._obs.param_values
+        if self._stage == "":
+            self._stage = "read"
+        if self._stage == "read":
+            got = pv.get(GUID_OPTIONS)
+            st, why = self._exchange(RequestParam(GUID_OPTIONS), f"read {GUID_OPTIONS}", None,
+                                     True, got is not None)
+            if st == "wait":
+                return
+            if st == "fail":
+                self._fail(Outcome.CONFIGURE_FAILED, f"configure failed: {why}")
+                return
+            old = int(round(float(got)))  # type: ignore[arg-type]
+            if old & GUID_OPTIONS_THRUST_AS_THRUST:
+                self._events.append(f"{GUID_OPTIONS} = {old}: thrust already as thrust")
+                self._enter(Phase.PRIME)
+                return
+            self._guid_new = old | GUID_OPTIONS_THRUST_AS_THRUST
+            self._stage, self._ex = "write", None
+            self._pending_old = old
+        if self._stage == "write":
+            ok = self._param_is(self._guid_new)
+            st, why = self._exchange(SetParam(GUID_OPTIONS, float(self._guid_new)),
+                                     f"set {GUID_OPTIONS} = {self._guid_new}", None, True, ok)
+            if st == "wait":
+                return
+            if st == "fail":
+                self._fail(Outcome.CONFIGURE_FAILED, f"configure failed: {why}"
+                           + self._param_note())
+                return
+            self._guid_old = self._pending_old
+            self._events.append(f"{GUID_OPTIONS} {self._guid_old} -> {self._guid_new} "
+                                f"(thrust as thrust); restored at the end")
+            self._enter(Phase.PRIME)
+
+    def _param_is(self, want: int) -> bool:
+        got = self._obs.param_values.get(GUID_OPTIONS)
+        if got is None:
+            return False
+        self._param_seen = float(got)
+        return int(round(float(got))) == want
+
+    def _param_note(self) -> str:
+        if self._param_seen is None:
+            return ""
+        return f" (the autopilot answers {GUID_OPTIONS} = {self._param_seen:g})"
+
+    def _on_prime(self) -> None:
+        o = self._obs
+        if self.plan is None:
+            assert o.pos_ned_m is not None
+            self.plan = build_reference_plan(self.mission, o.pos_ned_m, start_yaw_rad=o.yaw_rad)
+            p = self.plan.start.pos_ned_m
+            self._events.append(f"start point [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m NED")
+        self._stream = True
+        if self._now - self._since >= self.mission.prime_s:
+            self._enter(Phase.SET_MODE)
+
+    def _on_set_mode(self) -> None:
+        assert self.dialect is not None
+        act = offboard_mode(self.dialect)
+        st, why = self._exchange(act, f"mode {act.name}", MAV_CMD_DO_SET_MODE, True,
+                                 self._in_offboard())
+        if st == "ok":
+            self._enter(Phase.ARM, f"in {act.name}")
+        elif st == "fail":
+            self._fail(Outcome.MODE_REJECTED, f"mode rejected: {why} (vehicle in "
+                       f"{self._mode_name()})")
+
+    def _on_arm(self) -> None:
+        armed = self._obs.is_armed()
+        if not self._in_offboard():
+            self._fail(Outcome.OFFBOARD_LOST, f"offboard lost: the autopilot left offboard for "
+                       f"{self._mode_name()} before arming")
+            return
+        st, why = self._exchange(_arm(True), "arm", MAV_CMD_COMPONENT_ARM_DISARM, True, armed)
+        if st == "ok":
+            self._start_flight()
+        elif st == "fail":
+            self._fail(Outcome.ARM_REJECTED, f"arm rejected: {why}")
+
+    def _flight_checks(self, touchdown: bool = False) -> bool:
+        """Disarm and offboard-loss checks in the air; False when the phase changed."""
+        o = self._obs
+        if not o.is_armed():
+            if touchdown:
+                self._enter(Phase.RESTORE, "disarmed on the ground")
+                self._stream = False
+                return False
+            self._fail(Outcome.DISARMED, f"disarmed in flight: the autopilot disarmed the "
+                       f"vehicle in phase {self.phase.value} (mode {self._mode_name()})")
+            return False
+        if self._in_offboard():
+            return True
+        name = self._mode_name()
+        m = self._mode()
+        land_like = m is not None and self.dialect is not None and is_land_like(self.dialect, m)
+        s = self.mission.safety
+        if s.reenter_offboard and not land_like and self.reentries < self.opts.max_reentries:
+            self.reentries += 1
+            self._stream = True
+            self._enter(Phase.REENTER, f"the autopilot switched to {name}; re-entering "
+                        f"(attempt {self.reentries} of {self.opts.max_reentries})")
+            return False
+        if not s.reenter_offboard:
+            why = "not re-entering (safety.reenter_offboard is false)"
+        elif land_like:
+            why = "not re-entering a land/RTL failsafe"
+        else:
+            why = f"not re-entering: {self.opts.max_reentries} re-entries used"
+        self._fail(Outcome.OFFBOARD_LOST, f"offboard lost: the autopilot switched to {name} "
+                   f"on its own in phase {self.phase.value}; {why}")
+        return False
+
+    def _follow_plan(self) -> None:
+        assert self.plan is not None
+        t = self._obs.state_time_s
+        ph = self.plan.phase_at(t) if t is not None else "takeoff"
+        if ph == "done":
+            if self.mission.landing.autopilot_land:
+                self._land(f"{self.mission.landing.descend_to_m:g} m above the start: "
+                           f"handing over to the autopilot's land mode")
+            else:
+                self._enter(Phase.TOUCHDOWN)
+            return
+        target = _FLYING_PLAN[ph]
+        if target is not self.phase:
+            self._enter(target)
+
+    def _on_takeoff(self) -> None:
+        self._stream = True
+        if self._flight_checks():
+            self._follow_plan()
+
+    _on_track = _on_takeoff
+    _on_descend = _on_takeoff
+
+    def _on_touchdown(self) -> None:
+        self._stream = True
+        if not self._flight_checks(touchdown=True):
+            return
+        o = self._obs
+        if self._stage == "" and o.landed_state == MAV_LANDED_STATE_ON_GROUND:
+            self._stage = "disarm"
+        if self._stage == "disarm":
+            st, why = self._exchange(_arm(False), "disarm", MAV_CMD_COMPONENT_ARM_DISARM, True,
+                                     not o.is_armed())
+            if st == "ok":
+                self._stream = False
+                self._enter(Phase.RESTORE, "disarmed on the ground")
+            elif st == "fail":
+                self._land(f"{why}; handing over to the autopilot's land mode")
+            return
+        if self._now - self._since > self.opts.touchdown_timeout_s:
+            self._land(f"no touchdown (landed_state ON_GROUND) within "
+                       f"{self.opts.touchdown_timeout_s:g} s; handing over to the autopilot")
+
+    def _on_reenter(self) -> None:
+        assert self.dialect is not None
+        self._stream = True
+        if not self._obs.is_armed():
+            self._fail(Outcome.OFFBOARD_LOST, "offboard lost: the vehicle disarmed while "
+                       "re-entering offboard")
+            return
+        if self._now - self._since < self.mission.prime_s and not self._in_offboard():
+            return  # prime the setpoint stream first
+        act = offboard_mode(self.dialect)
+        st, why = self._exchange(act, f"re-enter {act.name}", MAV_CMD_DO_SET_MODE, True,
+                                 self._in_offboard())
+        if st == "ok":
+            self._events.append(f"back in {act.name}")
+            self._follow_plan()  # the flight phase of the plan's time (REENTER is none)
+        elif st == "fail":
+            self._fail(Outcome.OFFBOARD_LOST, f"offboard lost: {why}")
+
+    def _on_hold(self) -> None:
+        assert self.dialect is not None
+        act = hold_mode(self.dialect)
+        m = self._mode()
+        st, why = self._exchange(act, f"mode {act.name}", MAV_CMD_DO_SET_MODE, True,
+                                 m is not None and _is_hold(self.dialect, m))
+        if st == "ok":
+            self._stream = False
+            self.reason += f"; vehicle left holding in {act.name}"
+            self._enter(Phase.RESTORE)
+        elif st == "fail":
+            self._land(f"{why}; landing instead")
+
+    def _on_kill(self) -> None:
+        self._stream = False
+        st, why = self._exchange(_arm(False, force=True), "kill (force disarm)",
+                                 MAV_CMD_COMPONENT_ARM_DISARM, True, not self._obs.is_armed())
+        if st == "ok":
+            self.reason += "; motors stopped"
+            self._enter(Phase.RESTORE)
+        elif st == "fail":
+            self._land(f"{why}; landing instead")
+
+    def _on_land(self) -> None:
+        assert self.dialect is not None
+        o = self._obs
+        m = self._mode()
+        done = not o.is_armed() or (m is not None and _is_land(self.dialect, m))
+        if self._stage == "":
+            self._stage = "mode"
+        if self._stage == "mode":
+            act = land_mode(self.dialect)
+            st, why = self._exchange(act, f"mode {act.name}", MAV_CMD_DO_SET_MODE, True, done)
+            if st == "fail":
+                self._events.append(f"{why}; trying MAV_CMD_NAV_LAND")
+                self._stage, self._ex = "nav_land", None
+                self._land_why = why
+            elif st == "ok":
+                self._stream = False
+                self._enter(Phase.WAIT_DISARM, f"autopilot landing in {self._mode_name()}")
+                return
+        if self._stage == "nav_land":
+            st, why = self._exchange(NAV_LAND, "MAV_CMD_NAV_LAND", MAV_CMD_NAV_LAND, True,
+                                     done or o.landed_state == MAV_LANDED_STATE_LANDING)
+            if st == "ok":
+                self._stream = False
+                self._enter(Phase.WAIT_DISARM, f"autopilot landing in {self._mode_name()}")
+            elif st == "fail":
+                self._fail(Outcome.LAND_REJECTED, f"land rejected: {self._land_why}; {why}; "
+                           f"stopped streaming, the autopilot's offboard-loss failsafe takes over")
+
+    def _on_wait_disarm(self) -> None:
+        self._stream = False
+        if not self._obs.is_armed():
+            self._enter(Phase.RESTORE, "disarmed")
+            return
+        if self._now - self._since > self.opts.disarm_timeout_s:
+            why = (f"not disarmed: still armed {self.opts.disarm_timeout_s:g} s after the land "
+                   f"mode took over (mode {self._mode_name()})")
+            self._fail(Outcome.NOT_DISARMED, why)
+
+    def _on_restore(self) -> None:
+        self._stream = False
+        if self._guid_old is None:
+            self._terminate()
+            return
+        ok = self._param_is(self._guid_old)
+        st, why = self._exchange(SetParam(GUID_OPTIONS, float(self._guid_old)),
+                                 f"restore {GUID_OPTIONS} = {self._guid_old}", None, True, ok)
+        if st == "wait":
+            return
+        why += self._param_note()
+        if st == "ok":
+            self._events.append(f"{GUID_OPTIONS} restored to {self._guid_old}")
+        else:
+            if self.outcome in (None, Outcome.COMPLETED):
+                self.outcome = Outcome.RESTORE_FAILED
+                self.reason = f"restore failed: {why}; {GUID_OPTIONS} left at {self._guid_new}"
+            else:
+                self.reason += f"; {GUID_OPTIONS} not restored ({why})"
+        self._guid_old = None
+        self._terminate()
+
+
+
+MissionStateMachine = MissionFSM
+"""Another name for :class:`MissionFSM`."""
+
+__all__ = [
+    "EXIT_CODES", "GROUND_OFFSET_M", "NAV_LAND", "Action", "AutopilotVersion", "FsmOptions",
+    "Heartbeat", "MissionFSM", "MissionStateMachine", "Observation", "ObservationBuilder",
+    "Outcome", "Phase", "ReferencePlan", "RequestMessage", "RequestParam", "SendCommandLong",
+    "SendSetMode", "SetMessageInterval", "SetParam", "Step", "build_reference_plan",
+    "check_safety", "dialect_of", "hold_mode", "is_land_like", "is_offboard", "land_mode",
+    "mode_name", "offboard_mode", "px4_custom_mode", "px4_decode",
+]

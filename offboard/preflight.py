@@ -1,0 +1,303 @@
+"""The pre-flight check: can this mission be flown as configured? Pure, no I/O.
+
+:func:`check` evaluates the mission's trajectory over ``[0, duration_s]`` and, for
+the takeoff and landing transitions around it, the whole reference plan of
+:func:`offboard.mission.build_reference_plan`, and refuses the flight (``ok =
+False``, one human sentence with the numbers per reason) when:
+
+* the rigorous thrust bound (``ControllerParams.thrust_bound_rigorous_n``, see
+  ``shared/design/CONTROLLER-NOTES.md``) exceeds the vehicle's maximum thrust;
+* ``controller.delta`` is below the sampling limit with margin:
+  ``delta < 1.5 * 0.69 g / f_c`` (a sampled loop that holds its command is stable
+  only above ``0.69 g / f_c``, and blows up within a second below it);
+* the reference itself breaks a safety limit the monitor would trip on in flight:
+  speed above ``safety.max_speed_m_s``, the tilt its acceleration needs above
+  ``safety.max_tilt_deg``, or the trajectory leaving the geofence.
+
+An unknown maximum thrust (no ``vehicle.thrust_max_n`` and no plant) is a warning,
+not a refusal. The paper's bound (28) is reported next to the rigorous one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from offboard.config import Mission
+from offboard.trajectory import derivative_maxima, from_config, max_gravity_minus_acc
+from offboard.types import Vec3
+
+__all__ = ["SAMPLING_MARGIN", "PreflightReport", "check"]
+
+SAMPLING_MARGIN = 1.5
+"""Required ratio ``delta / delta_min`` (the design notes: keep a margin of at least 1.5)."""
+
+_SAMPLING_WHY = (
+    "a controller sampling at f_c holding its command is stable only for "
+    "delta > 0.69 g / f_c; below it the loop blows up within a second"
+)
+
+
+@dataclass(frozen=True)
+class PreflightReport:
+    """The verdict and the numbers behind it. Accelerations in m/s^2, thrust in N.
+
+    ``traj_*`` / unprefixed numbers cover the trajectory over ``[0, duration_s]``;
+    ``plan_*`` cover the whole reference (hold, takeoff, trajectory, landing) from
+    ``plan_start_ned_m`` (given, or assumed on the ground below the trajectory's start).
+    ``thrust_max_n`` is the plant's when given, else ``vehicle.thrust_max_n``, else None
+    (``thrust_max_source`` says which: "plant", "mission" or "unknown").
+    """
+
+    ok: bool
+    reasons: list[str]
+    warnings: list[str]
+    mission: str
+    output: str
+    rate_hz: float
+    duration_s: float
+    g_m_s2: float
+    max_vel_m_s: float
+    max_acc_m_s2: float
+    max_jerk_m_s3: float
+    max_snap_m_s4: float
+    gravity_minus_acc_inf_m_s2: float
+    gravity_minus_acc_two_m_s2: float
+    max_tilt_ref_deg: float
+    thrust_bound_paper_n: float
+    thrust_bound_rigorous_n: float
+    plan_start_ned_m: Vec3
+    plan_start_assumed: bool
+    plan_duration_s: float
+    plan_max_vel_m_s: float
+    plan_max_acc_m_s2: float
+    plan_gravity_minus_acc_two_m_s2: float
+    plan_max_tilt_ref_deg: float
+    plan_thrust_bound_rigorous_n: float
+    thrust_max_n: float | None
+    thrust_max_source: str
+    delta_m_s: float
+    delta_min_m_s: float
+    delta_margin: float
+    delta_margin_required: float
+    steady_offset_m: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict; non-finite floats become None."""
+
+        def clean(v: Any) -> Any:
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
+            return v
+
+        return {k: clean(v) for k, v in asdict(self).items()}
+
+    def format(self) -> str:
+        """A readable multi-line table for the terminal."""
+        tmax = self.thrust_max_n
+        if tmax is None:
+            tmax_s = "unknown"
+        else:
+            tmax_s = "unlimited" if math.isinf(tmax) else f"{tmax:.4g} N"
+
+        def cmp(v: float, lim: float | None) -> str:
+            if lim is None or math.isinf(lim):
+                return "-"
+            return "ok" if v <= lim else "EXCEEDS"
+
+        need = self.delta_margin_required * self.delta_min_m_s
+        rows: list[tuple[str, str, str, str]] = [
+            ("max speed (trajectory)", f"{self.max_vel_m_s:.4g} m/s", "", ""),
+            ("max acceleration", f"{self.max_acc_m_s2:.4g} m/s^2", "", ""),
+            ("max jerk", f"{self.max_jerk_m_s3:.4g} m/s^3", "", ""),
+            ("max snap", f"{self.max_snap_m_s4:.4g} m/s^4", "", ""),
+            ("max |g u3 - a_d|, inf-norm", f"{self.gravity_minus_acc_inf_m_s2:.4g} m/s^2", "", ""),
+            ("max |g u3 - a_d|, 2-norm", f"{self.gravity_minus_acc_two_m_s2:.4g} m/s^2", "", ""),
+            ("max tilt needed", f"{self.max_tilt_ref_deg:.3g} deg", "", ""),
+            ("thrust bound (28), paper", f"{self.thrust_bound_paper_n:.4g} N", tmax_s,
+             cmp(self.thrust_bound_paper_n, tmax)),
+            ("thrust bound, rigorous", f"{self.thrust_bound_rigorous_n:.4g} N", tmax_s,
+             cmp(self.thrust_bound_rigorous_n, tmax)),
+            ("whole plan: max speed", f"{self.plan_max_vel_m_s:.4g} m/s", "", ""),
+            ("whole plan: max tilt needed", f"{self.plan_max_tilt_ref_deg:.3g} deg", "", ""),
+            ("whole plan: rigorous bound", f"{self.plan_thrust_bound_rigorous_n:.4g} N", tmax_s,
+             cmp(self.plan_thrust_bound_rigorous_n, tmax)),
+            ("sampling: delta", f"{self.delta_m_s:.4g} m/s",
+             f">= {self.delta_margin_required:g} x {self.delta_min_m_s:.4g} = {need:.4g}",
+             "ok" if self.delta_m_s >= need else "TOO SMALL"),
+            ("sampling: delta / delta_min", f"{self.delta_margin:.3g}",
+             f">= {self.delta_margin_required:g}", ""),
+            ("hover offset (steady error)", f"{self.steady_offset_m:.3g} m", "", ""),
+        ]
+        w0 = max(len(r[0]) for r in rows)
+        w1 = max(len(r[1]) for r in rows)
+        w2 = max(len(r[2]) for r in rows)
+        start = ", ".join(f"{x:.2f}" for x in self.plan_start_ned_m)
+        lines = [
+            f"preflight: {self.mission} ({self.output} output at {self.rate_hz:g} Hz, "
+            f"{self.duration_s:g} s; plan {self.plan_duration_s:g} s from "
+            f"[{start}]{' (assumed)' if self.plan_start_assumed else ''})",
+            f"  {'quantity':<{w0}}  {'value':>{w1}}  {'limit':<{w2}}  check",
+        ]
+        lines += [f"  {a:<{w0}}  {b:>{w1}}  {c:<{w2}}  {d}".rstrip() for a, b, c, d in rows]
+        lines.append(f"  maximum thrust from: {self.thrust_max_source}")
+        lines.append("verdict: " + ("OK" if self.ok else "REFUSED"))
+        lines += [f"  - {r}" for r in self.reasons]
+        if self.warnings:
+            lines.append("warnings:")
+            lines += [f"  - {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+def _reference_scan(traj: Any, t0: float, t1: float, g: float, n: int,
+                    fence: Any = None) -> tuple[float, float, str | None]:
+    """(max tilt the reference needs in deg, time of that max, first geofence breach)."""
+    tilt, t_tilt, breach = 0.0, t0, None
+    dt = (t1 - t0) / (n - 1)
+    for i in range(n):
+        t = t0 + i * dt
+        r = traj.update(t)
+        a = r.acc_ned_m_s2
+        ex, ey, ez = -a[0], -a[1], g - a[2]
+        th = math.degrees(math.atan2(math.hypot(ex, ey), ez))
+        if th > tilt:
+            tilt, t_tilt = th, t
+        if breach is None and fence is not None:
+            why = fence.violation(r.pos_ned_m)
+            if why is not None:
+                p = r.pos_ned_m
+                breach = (f"the trajectory leaves the geofence at t = {t:.2f} s, at "
+                          f"[{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m ({why})")
+    return tilt, t_tilt, breach
+
+
+def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
+          start_pos_ned_m: Vec3 | None = None, n_samples: int | None = None) -> PreflightReport:
+    """Evaluate ``mission`` before flight; see the module docstring for the rules.
+
+    ``plant_thrust_max_n``: the vehicle's true maximum thrust when known (a simulation);
+    it takes precedence over ``vehicle.thrust_max_n``; ``math.inf`` means unlimited.
+    ``start_pos_ned_m``: where the vehicle stands, for the takeoff/landing part of the
+    plan (default: on the ground, z = 0, below the trajectory's start).
+    ``n_samples``: samples over ``[0, duration_s]`` (default: 50 per second, 2000..20000).
+    """
+    from offboard.mission import build_reference_plan  # mission imports this module's type
+
+    p = mission.controller
+    g = p.g_m_s2
+    dur = mission.duration_s
+    n = n_samples or min(max(2000, int(dur * 50)), 20000)
+    traj = from_config(mission.trajectory)
+    reasons: list[str] = []
+    warnings: list[str] = []
+    safety = mission.safety
+
+    dm = derivative_maxima(traj, 0.0, dur, n)
+    gm = max_gravity_minus_acc(traj, 0.0, dur, g, n)
+    fence = safety.geofence if safety.geofence.kind != "none" else None
+    tilt, t_tilt, breach = _reference_scan(traj, 0.0, dur, g, n, fence)
+    bound_paper = p.thrust_bound_paper_n(gm["inf_norm"])
+    bound_rig = p.thrust_bound_rigorous_n(gm["two_norm"])
+
+    # The whole plan: hold, takeoff transition, trajectory, landing transition.
+    assumed = start_pos_ned_m is None
+    if start_pos_ned_m is None:
+        p0 = traj.update(0.0).pos_ned_m
+        start_pos_ned_m = (p0[0], p0[1], 0.0)
+    plan = build_reference_plan(mission, start_pos_ned_m, 0.0)
+    plan_n = n + int(n * (plan.t_end_s - dur) / dur) + 2
+    pdm = derivative_maxima(plan, 0.0, plan.t_end_s, plan_n)
+    pgm = max_gravity_minus_acc(plan, 0.0, plan.t_end_s, g, plan_n)
+    ptilt, _, pbreach = _reference_scan(plan, 0.0, plan.t_end_s, g, plan_n,
+                                              None if assumed else fence)
+    plan_bound_rig = p.thrust_bound_rigorous_n(pgm["two_norm"])
+
+    # Maximum thrust of the vehicle.
+    if plant_thrust_max_n is not None:
+        tmax: float | None = float(plant_thrust_max_n)
+        source = "plant"
+        mt = mission.vehicle.thrust_max_n
+        if mt is not None and mt != tmax:
+            warnings.append(
+                f"vehicle.thrust_max_n = {mt:g} N differs from the plant's maximum thrust "
+                f"{tmax:g} N; the check uses the plant's, but the thrust command is "
+                f"normalized with the mission's")
+    elif mission.vehicle.thrust_max_n is not None:
+        tmax, source = mission.vehicle.thrust_max_n, "mission"
+    else:
+        tmax, source = None, "unknown"
+        warnings.append(
+            f"vehicle.thrust_max_n is not set: the rigorous thrust bound "
+            f"{bound_rig:.3g} N cannot be checked against the vehicle, and the thrust "
+            f"command cannot be normalized exactly; set it before a live flight")
+
+    if tmax is not None:
+        if bound_rig > tmax:
+            reasons.append(
+                f"the rigorous thrust bound {bound_rig:.3f} N exceeds the vehicle's maximum "
+                f"thrust {tmax:.3f} N ({source}): with m_max_kg = {p.m_max_kg:g}, "
+                f"bbar = {p.bbar_m_s2:g} m/s^2, k2 = {p.k2:g}, sigma_max = {p.sigma_max:g} "
+                f"and max |g u3 - a_d| = {gm['two_norm']:.3f} m/s^2 the controller may ask "
+                f"for more than the motors give (the paper's (28) is {bound_paper:.3f} N)")
+        elif plan_bound_rig > tmax:
+            reasons.append(
+                f"the rigorous thrust bound over the takeoff and landing transitions, "
+                f"{plan_bound_rig:.3f} N, exceeds the vehicle's maximum thrust {tmax:.3f} N "
+                f"({source}): max |g u3 - a_d| = {pgm['two_norm']:.3f} m/s^2 there; lengthen "
+                f"takeoff.duration_s = {mission.takeoff.duration_s:g} s or "
+                f"landing.duration_s = {mission.landing.duration_s:g} s")
+
+    delta_min = p.sampling_delta_min(mission.rate_hz)
+    need = SAMPLING_MARGIN * delta_min
+    if p.delta < need:
+        rate_need = SAMPLING_MARGIN * 0.69 * g / p.delta
+        reasons.append(
+            f"controller.delta = {p.delta:g} m/s is below the sampling limit with margin "
+            f"{SAMPLING_MARGIN:g} x 0.69 g / f_c = {SAMPLING_MARGIN:g} x 0.69 x {g:g} / "
+            f"{mission.rate_hz:g} Hz = {need:.4f} m/s (delta_min = {delta_min:.4f}): "
+            f"{_SAMPLING_WHY}; raise delta to at least {need:.4f} or the rate to at least "
+            f"{rate_need:.0f} Hz")
+
+    for what, v in (("trajectory", dm["max_vel_m_s"]), ("takeoff/landing", pdm["max_vel_m_s"])):
+        if v > safety.max_speed_m_s:
+            reasons.append(f"the {what} reference reaches {v:.2f} m/s, above "
+                           f"safety.max_speed_m_s = {safety.max_speed_m_s:g}: the safety "
+                           f"monitor would stop the flight")
+            break
+    if tilt > safety.max_tilt_deg:
+        reasons.append(f"the trajectory needs a tilt of {tilt:.1f} deg at t = {t_tilt:.2f} s, "
+                       f"above safety.max_tilt_deg = {safety.max_tilt_deg:g}")
+    elif ptilt > safety.max_tilt_deg:
+        reasons.append(f"the takeoff/landing transitions need a tilt of {ptilt:.1f} deg, "
+                       f"above safety.max_tilt_deg = {safety.max_tilt_deg:g}")
+    if breach is not None:
+        reasons.append(breach)
+    elif pbreach is not None:
+        reasons.append("the takeoff/landing part of the plan: " + pbreach.replace(
+            "the trajectory leaves", "leaves"))
+
+    if p.output == "rate" and p.tau_ff_s == 0.0:
+        warnings.append(
+            "rate output without feed-forward (controller.rate_output.tau_ff_s = 0): against a "
+            "PI rate loop with motor lag it fails at every delta (design notes); set tau_ff_s "
+            "near the rate loop's time constant")
+
+    return PreflightReport(
+        ok=not reasons, reasons=reasons, warnings=warnings, mission=mission.name,
+        output=p.output, rate_hz=mission.rate_hz, duration_s=dur, g_m_s2=g,
+        max_vel_m_s=dm["max_vel_m_s"], max_acc_m_s2=dm["max_acc_m_s2"],
+        max_jerk_m_s3=dm["max_jerk_m_s3"], max_snap_m_s4=dm["max_snap_m_s4"],
+        gravity_minus_acc_inf_m_s2=gm["inf_norm"], gravity_minus_acc_two_m_s2=gm["two_norm"],
+        max_tilt_ref_deg=tilt, thrust_bound_paper_n=bound_paper,
+        thrust_bound_rigorous_n=bound_rig, plan_start_ned_m=tuple(start_pos_ned_m),  # type: ignore[arg-type]
+        plan_start_assumed=assumed, plan_duration_s=plan.t_end_s,
+        plan_max_vel_m_s=pdm["max_vel_m_s"], plan_max_acc_m_s2=pdm["max_acc_m_s2"],
+        plan_gravity_minus_acc_two_m_s2=pgm["two_norm"], plan_max_tilt_ref_deg=ptilt,
+        plan_thrust_bound_rigorous_n=plan_bound_rig, thrust_max_n=tmax,
+        thrust_max_source=source, delta_m_s=p.delta, delta_min_m_s=delta_min,
+        delta_margin=p.delta / delta_min, delta_margin_required=SAMPLING_MARGIN,
+        steady_offset_m=p.steady_offset_m(),
+    )
