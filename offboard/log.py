@@ -14,14 +14,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 
-def _fmt(x: Any) -> str:
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "nan"
-        return repr(x) if abs(x) >= 1e-3 or x == 0.0 else f"{x:.9e}"
-    return str(x)
-
-
 class CsvLogWriter:
     """Append rows to a CSV file with a fixed header; ``flush()`` pushes them to disk."""
 
@@ -33,8 +25,8 @@ class CsvLogWriter:
         self.rows = 0
 
     def write(self, row: Sequence[Any]) -> None:
-        """Write one row (values in column order)."""
-        self._f.write(",".join(_fmt(x) for x in row) + "\n")
+        """Write one row (values in column order); floats round-trip exactly (repr)."""
+        self._f.write(",".join(map(repr, row)) + "\n")
         self.rows += 1
 
     def flush(self, fsync: bool = False) -> None:

@@ -65,6 +65,7 @@ class LinkStats:
     setpoints_sent: int = 0
     tokens_sent: int = 0
     thrust_clips: int = 0
+    torque_clips: int = 0
 
 
 class Runner:
@@ -252,11 +253,12 @@ class Runner:
                 cmd = RateCommand(0.0, (0.0, 0.0, 0.0)) if m.controller.output == "rate" \
                     else TorqueCommand(0.0, (0.0, 0.0, 0.0))
         if isinstance(cmd, RateCommand):
-            msg, clipped = rate_setpoint(self.link.mav, cmd, self.curve, stamp_us // 1000, target)
+            msg, clipped, other_clipped = rate_setpoint(self.link.mav, cmd, self.curve,
+                                                        stamp_us // 1000, target)
         else:
             tmax = m.vehicle.torque_max_nm or (1.0, 1.0, 1.0)
-            msg, clipped = actuator_setpoint(self.link.mav, cmd, self.curve, tmax, stamp_us,
-                                             target)
+            msg, clipped, other_clipped = actuator_setpoint(self.link.mav, cmd, self.curve,
+                                                            tmax, stamp_us, target)
         self.link.send(msg)
         latency_ms = (time.perf_counter() - t_rx) * 1e3
         self.stats.setpoints_sent += 1
@@ -264,6 +266,8 @@ class Runner:
             self.stats.latencies_ms.append(latency_ms)
             if clipped:
                 self.stats.thrust_clips += 1
+            if other_clipped:
+                self.stats.torque_clips += 1
             self._log(st, ref.pos_ned_m, cmd, status, phase, latency_ms, dt)
             self._named_values(st.t_s, self.rec.columns["err_m"][-1], status)
         self._status(st, phase, status)
@@ -401,6 +405,7 @@ class Runner:
             "states_skipped": self.stats.states_skipped,
             "tokens_sent": self.stats.tokens_sent,
             "thrust_clips": self.stats.thrust_clips,
+            "torque_clips": self.stats.torque_clips,
             "link_counters": dict(self.link.counters) if self.link else {},
             "phases": self.machine.phase_log,
             "preflight": self.machine.preflight.to_dict(),

@@ -43,31 +43,36 @@ def odometry_to_state(m: Any) -> VehicleState | None:
 
 
 def rate_setpoint(mav: Any, cmd: RateCommand, curve: ThrustCurve, stamp_ms: int,
-                  target: tuple[int, int]) -> tuple[Any, bool]:
+                  target: tuple[int, int]) -> tuple[Any, bool, bool]:
     """SET_ATTITUDE_TARGET with the attitude ignored: FRD body rates and normalized thrust.
 
-    Returns the message and whether the thrust had to be clipped to [0, 1].
+    Returns the message, whether the thrust had to be clipped to [0, 1], and False
+    (rates are sent as computed; the controller clips them itself when configured).
     """
     u, clipped = curve.to_normalized(cmd.thrust_n)
     w = cmd.omega_frd_rad_s
     msg = mav.set_attitude_target_encode(stamp_ms & 0xFFFFFFFF, target[0], target[1],
                                          RATES_ONLY_MASK, [1.0, 0.0, 0.0, 0.0],
                                          w[0], w[1], w[2], u)
-    return msg, clipped
+    return msg, clipped, False
 
 
 def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
                       torque_max_nm: tuple[float, float, float], stamp_us: int,
-                      target: tuple[int, int]) -> tuple[Any, bool]:
-    """SET_ACTUATOR_CONTROL_TARGET group 0: torques normalized by their maxima, thrust 0..1."""
+                      target: tuple[int, int]) -> tuple[Any, bool, bool]:
+    """SET_ACTUATOR_CONTROL_TARGET group 0: torques normalized by their maxima, thrust 0..1.
+
+    Returns the message and whether the thrust, and any torque, had to be clipped.
+    """
     u, clipped = curve.to_normalized(cmd.thrust_n)
     tq = []
+    tq_clipped = False
     for t, tm in zip(cmd.torque_frd_nm, torque_max_nm):
         x = t / tm
         if x > 1.0 or x < -1.0:
-            clipped = True
+            tq_clipped = True
             x = 1.0 if x > 1.0 else -1.0
         tq.append(x)
     controls = [tq[0], tq[1], tq[2], u, 0.0, 0.0, 0.0, 0.0]
     msg = mav.set_actuator_control_target_encode(stamp_us, 0, target[0], target[1], controls)
-    return msg, clipped
+    return msg, clipped, tq_clipped
