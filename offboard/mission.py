@@ -601,6 +601,28 @@ class FsmOptions:
     max_reentries: int = 3
 
 
+def torque_output_unsupported(output: str, dialect: str | None,
+                              version: AutopilotVersion | None) -> str | None:
+    """Why torque output cannot fly on this autopilot, or None.
+
+    Torque output needs SET_ACTUATOR_CONTROL_TARGET, which PX4 dropped in 1.14 and
+    ArduPilot never took. Rate output (SET_ATTITUDE_TARGET) flies on both.
+    """
+    if output != "torque":
+        return None
+    if dialect == "ardupilot":
+        return ("torque output needs SET_ACTUATOR_CONTROL_TARGET, which ArduPilot does not "
+                "accept; use controller.output: rate")
+    if dialect == "px4" and version is not None and version.flight_sw_version:
+        v = version.flight_sw_version
+        major, minor, patch = (v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF
+        if (major, minor) >= (1, 14):
+            return (f"torque output needs SET_ACTUATOR_CONTROL_TARGET, which PX4 dropped in "
+                    f"1.14 (this vehicle runs {major}.{minor}.{patch}); use controller.output: "
+                    f"rate")
+    return None
+
+
 # --------------------------------------------------------------------------- reference plan
 
 GROUND_OFFSET_M = 0.05
@@ -1157,6 +1179,11 @@ class MissionFSM:
         if not r.ok:
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + " ".join(
                 x if x.endswith(".") else x + "." for x in r.reasons))
+            return
+        why = torque_output_unsupported(self.mission.controller.output, self.dialect,
+                                        self.autopilot_version)
+        if why:
+            self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + why)
             return
         if o.is_armed():
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: the vehicle is already "

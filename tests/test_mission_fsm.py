@@ -42,7 +42,7 @@ DT = 0.02
 # A short flight: 0.5 s hold, 1 s takeoff, 2 s track, 1 s landing, 1 s prime.
 SHORT = {"duration_s": 2.0, "takeoff": {"duration_s": 1.0, "hold_s": 0.5},
          "landing": {"duration_s": 1.0, "descend_to_m": 0.3}, "prime_s": 1.0,
-         "controller": {"rate_hz": 250}, "vehicle": {"thrust_max_n": 8.0}}
+         "controller": {"rate_hz": 250, "output": "rate"}, "vehicle": {"thrust_max_n": 8.0}}
 
 
 def _merge(d: dict, edits: dict) -> dict:
@@ -1016,3 +1016,15 @@ def test_bad_flight_keys(tmp_path: Path, edits: dict, key: str, why: str) -> Non
         load_mission(f)
     msg = str(ei.value)
     assert str(f) in msg and f"{key} = " in msg and why in msg, msg
+
+
+@pytest.mark.parametrize(("dialect", "version", "refused"), [
+    ("px4", 0x010D0300, False), ("px4", 0x010E0000, True), ("ardupilot", 0x04050000, True)])
+def test_torque_output_refused_where_unsupported(dialect: str, version: int,
+                                                  refused: bool) -> None:
+    """SET_ACTUATOR_CONTROL_TARGET: gone in PX4 1.14, never in ArduPilot."""
+    why = fsm.torque_output_unsupported("torque", dialect, fsm.AutopilotVersion(version, 0))
+    assert (why is not None) == refused
+    if refused:
+        assert "controller.output: rate" in why
+    assert fsm.torque_output_unsupported("rate", dialect, fsm.AutopilotVersion(version, 0)) is None
