@@ -170,8 +170,7 @@ def _print_table(s: dict[str, Any], sc: dict[str, Any], wall: float, out: Path,
                  f"{s.get('setpoints_sent')} setpoints, latency p50 "
                  f"{_f(s.get('tick_latency_p50_ms'))} ms, p99 "
                  f"{_f(s.get('tick_latency_p99_ms'))} ms, missed ticks {s.get('missed_ticks')}")
-    lines.append(f"  wall time                   {wall:.1f} s for {sim_t:.1f} s of tracking "
-                 f"log")
+    lines.append(f"  wall time                   {wall:.1f} s for {sim_t:.1f} s of flight")
     lines.append(f"  files in {out}/             flight.csv, summary.json, telemetry.tlog, "
                  f"truth.csv, " + ", ".join(f.name for f in figs))
     print("\n".join(lines))

@@ -1,8 +1,9 @@
-# The live demo over MAVLink (pairs with configs/plants/demo.yaml): the paper's case i path
-# flown from the ground and back, torque output at 250 Hz, through the full flight state
-# machine (prime, offboard, arm, takeoff, track, descend, autopilot land).
+# The live demo over MAVLink (pairs with configs/plants/demo.yaml): the paper's cargo
+# scenario on the case i path, flown from the ground and back in rate output at 250 Hz
+# (SET_ATTITUDE_TARGET through the autopilot's rate loop and 20 ms motor lag), through the
+# full flight state machine (prime, offboard, arm, takeoff, track, descend, autopilot land).
 name: demo
-description: case i path from the ground, torque output at 250 Hz, cargo steps in the plant
+description: cargo mass steps on the case i path, rate output at 250 Hz, from the ground
 duration_s: 60
 autopilot: auto            # px4 or ardupilot from the heartbeat
 link:
@@ -20,16 +21,19 @@ landing:
   descend_to_m: 0.3        # then the autopilot's land mode takes over
   autopilot_land: true
 controller:
-  output: torque
+  output: rate
   rate_hz: 250
   k1: 5.0
   k2: 3.0
   k3: 4.0
   zeta: 0.5
   sigma_max: 1.5
-  delta: 0.1               # 20 ms motor lag at 250 Hz needs delta > 0.038 (design notes)
+  delta: 0.15              # rate output through a PI rate loop + 20 ms lag (docs/rate-output.md)
   g_m_s2: 9.8
-  bias_compensation: true  # cancels the hover offset of delta = 0.1 (0.077 m)
+  bias_compensation: true  # cancels the predictable hover offset (0.116 m at delta 0.15)
+  rate_output:
+    clip_rad_s: 2.0        # per-axis clip: tames the transients of rate output
+    tau_ff_s: 0.02         # derivative feed-forward ~ the rate loop's time constant
   adaptation:
     gamma1: 0.8
     gamma2: 0.01
