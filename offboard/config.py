@@ -375,6 +375,10 @@ LINK_SCHEMA: Schema = {
                               doc="no HEARTBEAT for this long: no link (at start) / link lost"),
     "signing_key_file": Spec("str", None, nullable=True,
                              doc="MAVLink 2 signing key file (32 bytes, or 64 hex digits)"),
+    "quiet_streams": Spec("bool", True,
+                          doc="turn off, on this link, the telemetry streams the app does not "
+                              "read (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, "
+                              "HIGHRES_IMU, ATTITUDE_TARGET): less to parse per tick"),
 }
 
 TAKEOFF_SCHEMA: Schema = {
@@ -446,6 +450,7 @@ class LinkConfig:
     sysid: int | None = None
     heartbeat_timeout_s: float = 5.0
     signing_key_file: str | None = None
+    quiet_streams: bool = True
 
 
 @dataclass(frozen=True)

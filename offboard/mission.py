@@ -596,6 +596,8 @@ class FsmOptions:
     wait_state_timeout_s: float = 5.0
     state_msg_ids: tuple[int, ...] = (MSG_ODOMETRY,)  # one message, one timestamp
     aux_streams: tuple[tuple[int, float], ...] = ((MSG_EXTENDED_SYS_STATE, 10.0),)
+    # streams the app does not read, switched off when ``link.quiet_streams`` (interval -1)
+    quiet_streams: tuple[int, ...] = (30, 31, 32, 105, 83)
     touchdown_timeout_s: float = 10.0
     disarm_timeout_s: float = 60.0
     max_reentries: int = 3
@@ -1146,13 +1148,17 @@ class MissionFSM:
             self.dialect = hb_d
         self._queue = [(m, self.mission.rate_hz) for m in self.opts.state_msg_ids]
         self._queue += list(self.opts.aux_streams)
+        if self.mission.link.quiet_streams:
+            self._queue += [(m, 0.0) for m in self.opts.quiet_streams]
         self._enter(Phase.REQUEST_STREAMS, f"dialect {self.dialect}")
 
     def _on_request_streams(self) -> None:
         while self._queue:
             msg_id, hz = self._queue[0]
-            act = SetMessageInterval(msg_id, max(1, int(round(1e6 / hz))))
-            st, why = self._exchange(act, f"SET_MESSAGE_INTERVAL {msg_id} at {hz:g} Hz",
+            interval = -1 if hz <= 0.0 else max(1, int(round(1e6 / hz)))
+            what = "off" if hz <= 0.0 else f"at {hz:g} Hz"
+            act = SetMessageInterval(msg_id, interval)
+            st, why = self._exchange(act, f"SET_MESSAGE_INTERVAL {msg_id} {what}",
                                      MAV_CMD_SET_MESSAGE_INTERVAL, False, False)
             if st == "wait":
                 return

@@ -282,7 +282,8 @@ def test_full_flight(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     assert f.fsm.dialect == dialect
     # Streams at the controller's rate, plus EXTENDED_SYS_STATE at 10 Hz.
     ivals = {(a.msg_id, a.interval_us) for a in f.sent(SetMessageInterval)}
-    assert ivals == {(331, 4000), (245, 100000)}
+    assert ivals == {(331, 4000), (245, 100000), (30, -1), (31, -1), (32, -1), (105, -1),
+                     (83, -1)}  # state at the rate, landed state, unused streams off
     assert f.sent(RequestMessage)[0].msg_id == 148
     assert f.fsm.autopilot_version is not None
     modes = [a for a in f.sent(SendSetMode)]
@@ -385,7 +386,7 @@ def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> N
     f.ap.answers[511] = fsm.MAV_RESULT_DENIED
     f.until_phase(Phase.PRIME)
     warn = [e for s in f.steps for e in s.events if "SET_MESSAGE_INTERVAL" in e]
-    assert len(warn) == 2 and all("DENIED" in w for w in warn)
+    assert len(warn) == 7 and all("DENIED" in w for w in warn)
 
 
 def test_no_state_times_out(tmp_path: Path, ok_report: Any) -> None:

@@ -1,0 +1,80 @@
+"""The companion over MAVLink against the SITL, two processes on loopback (run by hand).
+
+    python benchmarks/bench_link.py [--json] [--skip-realtime]
+
+* ``lockstep_realtime_factor``: the 60 s cargo mission (configs/missions/demo.yaml,
+  rate output at 250 Hz) in lockstep: simulated seconds of the whole flight (prime,
+  takeoff, 60 s of tracking, descent, landing) per wall second, and the same for the
+  tracking phase alone.
+* ``realtime_*``: the same mission in real time, 30 s of tracking at 250 Hz: tick
+  latency (state received -> setpoint sent) p50 / p99 / max and missed ticks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from offboard.config import load_mission  # noqa: E402
+from offboard.demo import free_udp_port, start_sitl, stop_child  # noqa: E402
+from offboard.runner import RunOptions, Runner  # noqa: E402
+
+
+def fly(duration_s: float, lockstep: bool) -> tuple[dict, float]:
+    """One flight of the demo mission with ``duration_s`` of tracking."""
+    m = load_mission(ROOT / "configs/missions/demo.yaml")
+    m = replace(m, duration_s=duration_s)
+    out = Path(tempfile.mkdtemp(prefix="bench_link_"))
+    app, sitl = free_udp_port(), free_udp_port()
+    child = start_sitl(str(ROOT / "configs/plants/demo.yaml"), app, sitl, lockstep=lockstep,
+                       truth=out / "truth.csv", autopilot="px4", duration_s=duration_s + 200)
+    try:
+        t0 = time.perf_counter()
+        Runner(m, RunOptions(url=f"udpin:127.0.0.1:{app}", out_dir=str(out), lockstep=lockstep,
+                             status_line=False)).run()
+        wall = time.perf_counter() - t0
+    finally:
+        stop_child(child)
+    return json.loads((out / "summary.json").read_text()), wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--skip-realtime", action="store_true")
+    a = ap.parse_args()
+    s, wall = fly(60.0, lockstep=True)
+    sim_total = s["duration_s"]
+    out = {
+        "lockstep_sim_s": sim_total,
+        "lockstep_wall_s": round(wall, 2),
+        "lockstep_realtime_factor": round(sim_total / wall, 2),
+        "lockstep_exit_reason": s["exit_reason"],
+    }
+    if not a.skip_realtime:
+        r, _ = fly(30.0, lockstep=False)
+        out.update({
+            "realtime_tick_latency_p50_ms": r["tick_latency_p50_ms"],
+            "realtime_tick_latency_p99_ms": r["tick_latency_p99_ms"],
+            "realtime_tick_latency_max_ms": r["tick_latency_max_ms"],
+            "realtime_missed_ticks": r["missed_ticks"],
+            "realtime_states_received": r["states_received"],
+            "realtime_exit_reason": r["exit_reason"],
+        })
+    if a.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:34s} {v}")
+
+
+if __name__ == "__main__":
+    main()
