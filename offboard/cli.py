@@ -212,6 +212,13 @@ def cmd_demo(a: argparse.Namespace) -> int:
                     mission=a.mission, plant=a.plant)
 
 
+def cmd_netem(a: argparse.Namespace) -> int:
+    """The fault-injection UDP relay (loopback only)."""
+    from offboard import netem
+
+    return int(netem.main(a.args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="offboard", description=__doc__)
@@ -283,6 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="write the PNG figures of a flight directory")
     pl.add_argument("dir", help="directory with flight.csv (and truth.csv)")
     pl.set_defaults(func=cmd_plot)
+
+    ne = sub.add_parser("netem", add_help=False,
+                        help="fault-injection UDP relay between app and SITL (loopback only); "
+                             "see offboard netem --help")
+    ne.add_argument("args", nargs=argparse.REMAINDER)
+    ne.set_defaults(func=cmd_netem)
     return p
 
 

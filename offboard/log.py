@@ -22,6 +22,7 @@ class CsvLogWriter:
         self.columns = tuple(columns)
         self._f: TextIO = open(self.path, "w", buffering=1 << 16)  # noqa: SIM115
         self._f.write(",".join(self.columns) + "\n")
+        self._f.flush()
         self.rows = 0
 
     def write(self, row: Sequence[Any]) -> None:

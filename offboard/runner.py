@@ -93,6 +93,7 @@ class Runner:
         self.plan_t0: float | None = None
         self.exit_reason = "not started"
         self.events: list[tuple[float, str]] = []
+        self.signals: list[str] = []
         self.exit_code = 1
         self.interrupts = 0
         self.curve = mission.vehicle.thrust_curve or ThrustCurve(
@@ -118,6 +119,7 @@ class Runner:
         def on_signal(signum: int, _frame: Any) -> None:
             self.interrupts += 1
             self.obs.interrupt_requested = True
+            self.signals.append(signal.Signals(signum).name)
             if self.interrupts >= 2:
                 raise KeyboardInterrupt
 
@@ -410,6 +412,7 @@ class Runner:
             "phases": self.machine.phase_log,
             "preflight": self.machine.preflight.to_dict(),
             "events": self.events,
+            "signals": self.signals,
         })
         return s
 
