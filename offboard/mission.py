@@ -1075,10 +1075,20 @@ class MissionFSM:
         ph = self.phase
         why = self._obs.safety_violation
         if why is None and ph in _STREAMING and not self._fresh():
+            # Stale state while commanding: stop the setpoints so that the autopilot's own
+            # offboard-loss failsafe takes over, and end with "link lost".
             o = self._obs
             age = math.inf if o.state_rx_s is None else self._now - o.state_rx_s
-            why = (f"state stale: last state {age:.2f} s ago (safety.state_timeout_s = "
-                   f"{self.mission.safety.state_timeout_s:g})")
+            self._safety_seen = True
+            why = (f"link lost: no fresh state for {age:.2f} s (safety.state_timeout_s = "
+                   f"{self.mission.safety.state_timeout_s:g}) in phase {ph.value}; stopped "
+                   f"sending setpoints, the autopilot's failsafe has the vehicle")
+            if self.outcome not in (None, Outcome.COMPLETED):
+                why = f"{why} (after {self.reason})"
+            self.outcome, self.reason = Outcome.LINK_LOST, why
+            self._stream = False
+            self._terminate()
+            return
         if why is None:
             return
         armed = self._obs.is_armed()

@@ -94,6 +94,7 @@ class Runner:
         self.exit_reason = "not started"
         self.events: list[tuple[float, str]] = []
         self.signals: list[str] = []
+        self.safety_trips: list[tuple[float, str]] = []
         self.exit_code = 1
         self.interrupts = 0
         self.curve = mission.vehicle.thrust_curve or ThrustCurve(
@@ -225,6 +226,10 @@ class Runner:
         self.prev_state_t = st.t_s
         self.state = st
         self.state_rx_wall = time.monotonic()
+        if self.machine.streaming and self.obs.safety_violation is None:
+            why = fsm.check_safety(self.mission.safety, st)
+            if why is not None:
+                self._trip(why)
         step = self._step_machine(st)
         if step.stream_setpoints:
             self._control_tick(st, dt, step, stamp_us, t_rx)
@@ -250,8 +255,8 @@ class Runner:
             self.plan = step.plan
             ref = step.plan.update(st.t_s)
             cmd, status = self.ctrl.step(st, ref, dt)
-            if not _finite_cmd(cmd):
-                self.obs.safety_violation = "non-finite command"
+            if not _finite_cmd(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
+                self._trip(f"non-finite command {tuple(cmd)} or estimate {self.ctrl.est}")
                 cmd = RateCommand(0.0, (0.0, 0.0, 0.0)) if m.controller.output == "rate" \
                     else TorqueCommand(0.0, (0.0, 0.0, 0.0))
         if isinstance(cmd, RateCommand):
@@ -325,6 +330,13 @@ class Runner:
             self.link.send(mav.param_request_read_encode(ts, tc, a.name.encode(), -1))
         else:
             raise TypeError(f"unknown action {a!r}")
+
+    def _trip(self, why: str) -> None:
+        """A safety limit tripped: hand it to the state machine (once) and log it."""
+        if self.obs.safety_violation is None:
+            self.obs.safety_violation = why
+            self.safety_trips.append((self.state.t_s if self.state else 0.0, why))
+            self._event(f"SAFETY: {why}")
 
     def _event(self, text: str) -> None:
         t = self.state.t_s if self.state is not None else 0.0
@@ -413,6 +425,7 @@ class Runner:
             "preflight": self.machine.preflight.to_dict(),
             "events": self.events,
             "signals": self.signals,
+            "safety_trips": self.safety_trips,
         })
         return s
 

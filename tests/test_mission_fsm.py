@@ -711,16 +711,19 @@ def test_safety_stop_kills(tmp_path: Path, ok_report: Any) -> None:
     assert st.outcome is Outcome.SAFETY and "motors stopped" in st.exit_reason
 
 
-def test_stale_state_in_flight_is_a_safety_event(tmp_path: Path, ok_report: Any) -> None:
+def test_stale_state_in_flight_is_link_lost(tmp_path: Path, ok_report: Any) -> None:
+    """Stale state while commanding: stop the setpoints at once, exit 3 "link lost"."""
     m = make_mission(tmp_path)
     f = Flight(m, ok_report)
     f.until_phase(Phase.TRACK)
     f.state = False
     t0 = f.now
-    st = f.run(lambda s: s.phase is Phase.LAND, max_s=2)
+    st = f.run(max_s=2)
+    assert st.done and st.exit_code == 3 and st.outcome is Outcome.LINK_LOST
+    assert st.exit_reason.startswith("link lost") and "stopped sending setpoints" in st.exit_reason
     assert m.safety.state_timeout_s < f.now - t0 <= m.safety.state_timeout_s + 2 * DT
-    st = f.run()
-    assert st.outcome is Outcome.SAFETY and "state stale" in st.exit_reason
+    assert not st.stream_setpoints
+    assert not any(isinstance(a, SendSetMode) for s_ in f.steps if s_.done for a in s_.actions)
 
 
 def test_safety_before_takeoff_aborts(tmp_path: Path, ok_report: Any) -> None:
