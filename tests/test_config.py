@@ -164,3 +164,89 @@ def test_simulate_cli_writes_log_and_summary(tmp_path: Path) -> None:
         assert k in s
     assert s["controller_rate_hz"] == 250 and s["output"] == "torque"
     assert s["exit_reason"] == "completed"
+
+
+@pytest.mark.parametrize(("edits", "key", "why"), MISSION_CASES)
+def test_bad_mission_cli_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture, edits: dict,
+                                key: str, why: str) -> None:
+    """The same table through the CLI: exit code 2, one line, no traceback."""
+    f = tmp_path / "bad_mission.yaml"
+    f.write_text(yaml.safe_dump(_edit(MISSION, edits)))
+    for argv in (["check", str(f)], ["run", str(f), "--out", str(tmp_path / "o")]):
+        rc = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert err.startswith("error: ") and str(f) in err and key in err and why in err
+
+
+@pytest.mark.parametrize(("edits", "key", "why"), PLANT_CASES)
+def test_bad_plant_cli_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture, edits: dict,
+                              key: str, why: str) -> None:
+    f = tmp_path / "bad_plant.yaml"
+    f.write_text(yaml.safe_dump(_edit(PLANT, edits)))
+    for argv in (["sitl", "--plant", str(f), "--duration", "1"],
+                 ["check", str(MISSION), "--plant", str(f)]):
+        rc = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert str(f) in err and key in err and why in err
+
+
+SITL_PLANT_CASES = [
+    ({"actuators.thrust_max_n": None}, "actuators.thrust_max_n", "required for the MAVLink"),
+    ({"autopilot.params": {"COM_OF_LOSS_TT": 1.0}}, "autopilot.params.COM_OF_LOSS_TT",
+     "did you mean 'COM_OF_LOSS_T'"),
+    ({"autopilot.params": {"COM_OF_LOSS_T": -3}}, "autopilot.params.COM_OF_LOSS_T", "[0, 60]"),
+    ({"autopilot.version": "1.13"}, "autopilot.version", "MAJOR.MINOR.PATCH"),
+    ({"autopilot.dialect": "inav"}, "autopilot.dialect", "one of 'px4', 'ardupilot'"),
+]
+
+
+@pytest.mark.parametrize(("edits", "key", "why"), SITL_PLANT_CASES)
+def test_bad_sitl_plant(tmp_path: Path, capsys: pytest.CaptureFixture, edits: dict, key: str,
+                        why: str) -> None:
+    f = tmp_path / "bad_sitl_plant.yaml"
+    f.write_text(yaml.safe_dump(_edit(CONFIGS / "plants" / "demo.yaml", edits)))
+    rc = main(["sitl", "--plant", str(f), "--duration", "1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert str(f) in err and key in err and why in err
+
+
+def test_thrust_bound_above_vehicle_refused_with_numbers(capsys: pytest.CaptureFixture) -> None:
+    rc = main(["check", str(CONFIGS / "missions" / "refuse_thrust.yaml")])
+    out = capsys.readouterr().out
+    assert rc == 2
+    assert "verdict: REFUSED" in out or "REFUSED" in out
+    assert "rigorous" in out and " N" in out
+
+
+def test_sampling_limit_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    f = tmp_path / "fast_delta.yaml"
+    f.write_text(yaml.safe_dump(_edit(MISSION, {"controller.delta": 0.01,
+                                                "controller.rate_hz": 250})))
+    rc = main(["check", str(f)])
+    out = capsys.readouterr().out
+    assert rc == 2 and "0.69 g / f_c" in out
+
+
+@pytest.mark.parametrize("url", ["/dev/ttyNOPE_offboard,57600", "tcp:127.0.0.1:1"])
+def test_unreachable_url(tmp_path: Path, capsys: pytest.CaptureFixture, url: str) -> None:
+    rc = main(["run", str(MISSION), "--connect", url, "--out", str(tmp_path), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and url.split(",")[0] in err and "Traceback" not in err
+
+
+def test_port_in_use(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        rc = main(["run", str(MISSION), "--connect", f"udpin:127.0.0.1:{port}", "--out",
+                   str(tmp_path), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and str(port) in err and "in use" in err.lower(), err
+        rc = main(["sitl", "--bind", f"127.0.0.1:{port}", "--duration", "1", "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and str(port) in err, err
