@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from offboard.config import load_mission  # noqa: E402
 from offboard.demo import free_udp_port, start_sitl, stop_child  # noqa: E402
-from offboard.runner import RunOptions, Runner  # noqa: E402
+from offboard.runner import Runner, RunOptions  # noqa: E402
 
 
 def fly(duration_s: float, lockstep: bool) -> tuple[dict, float]:

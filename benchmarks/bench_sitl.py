@@ -77,6 +77,14 @@ def _pct(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
 
 
+def _send(sock: socket.socket, mav: Any, addr: Any, msg: Any) -> None:
+    sock.sendto(msg.pack(mav), addr)
+    mav.seq = (mav.seq + 1) % 256
+
+
+ARM_AT_US = 1_100_000
+
+
 def bench_lockstep(exchanges: int, client: str) -> dict[str, Any]:
     """Exchanges per second in lockstep at a 1 kHz state period."""
     client_port, sitl_port = _free_ports(2)
@@ -90,6 +98,7 @@ def bench_lockstep(exchanges: int, client: str) -> dict[str, Any]:
                        "--duration", f"{duration:g}")
     addr = None
     answered = -1
+    z_min = 0.0
     n = 0
     t_first = t_last = 0.0
     try:
@@ -105,27 +114,35 @@ def bench_lockstep(exchanges: int, client: str) -> dict[str, Any]:
                 if len(data) < 20 or data[0] != 0xFD or (data[7] | data[8] << 8 |
                                                          data[9] << 16) != ODOMETRY:
                     continue
-                t_us = struct.unpack_from("<Q", data, 10)[0]
+                # payload: time_usec, x, y, z, q[4], vx, vy, vz, ... (MAVLink wire order)
+                t_us, z = struct.unpack_from("<Q8xf", data, 10)
+                (vz,) = struct.unpack_from("<f", data, 10 + 8 + 4 * 9)
             else:
-                t_us = None
+                odo = None
                 for m in mav.parse_buffer(data) or ():
                     if m.get_type() == "ODOMETRY":
-                        t_us = m.time_usec
-                if t_us is None:
+                        odo = m
+                if odo is None:
                     continue
+                t_us, z, vz = odo.time_usec, odo.z, odo.vz
             if t_us <= answered and t_us != 0:
                 continue
             if t_us == 0 and answered < 0:
-                sock.sendto(mav.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                                    0, ODOMETRY, 1000, 0, 0, 0, 0, 0
-                                                    ).pack(mav), addr)
-                mav.seq = (mav.seq + 1) % 256
+                _send(sock, mav, addr, mav.command_long_encode(
+                    1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ODOMETRY, 1000, 0, 0, 0, 0, 0))
                 t_first = time.perf_counter()
+            if t_us == ARM_AT_US:  # after > 1 s of setpoints: OFFBOARD, arm, take off
+                for cmd, p1, p2 in ((mavlink.MAV_CMD_DO_SET_MODE, 1, 6),
+                                    (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)):
+                    _send(sock, mav, addr, mav.command_long_encode(1, 1, cmd, 0, p1, p2, 0, 0, 0,
+                                                                   0, 0))
             answered = t_us
-            sp = mav.set_attitude_target_encode(t_us // 1000, 1, 1, 128 | 4, [1, 0, 0, 0],
-                                                0.0, 0.0, 0.0, HOVER)
-            sock.sendto(sp.pack(mav), addr)
-            mav.seq = (mav.seq + 1) % 256
+            z_min = min(z_min, z)
+            # hold 1 m up with a PD loop on the (body-frame, near level) odometry
+            thrust = HOVER + 0.2 * (4.0 * (z + 1.0) + 3.0 * vz) / 8.0
+            _send(sock, mav, addr, mav.set_attitude_target_encode(
+                t_us // 1000, 1, 1, 128 | 4, [1, 0, 0, 0], 0.0, 0.0, 0.0,
+                min(max(thrust, 0.0), 1.0)))
             n += 1
             t_last = time.perf_counter()
     finally:
@@ -134,7 +151,8 @@ def bench_lockstep(exchanges: int, client: str) -> dict[str, Any]:
     wall = t_last - t_first
     return {"client": client, "exchanges": n - 1, "wall_s": wall,
             "exchanges_per_s": (n - 1) / wall if wall > 0 else 0.0,
-            "sim_s": answered / 1e6, "realtime_factor": answered / 1e6 / wall if wall else 0.0}
+            "sim_s": answered / 1e6, "realtime_factor": answered / 1e6 / wall if wall else 0.0,
+            "z_min_m": z_min}
 
 
 def bench_jitter(seconds: float, rate_hz: float = 250.0) -> dict[str, Any]:

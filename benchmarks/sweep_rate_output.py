@@ -59,8 +59,12 @@ CARGO_ERR_MAX = 0.1     # m, after each mass step
 CARGO_MHAT_REL = 0.05
 
 # The recommended default for the demo (section c), chosen from sections b and c.
-RECOMMENDED = {"kp": 40.0, "ki": 100.0, "kd": 0.5, "tau_ff": 0.03, "clip": 2.0, "delta": 0.2,
+RECOMMENDED = {"kp": 40.0, "ki": 100.0, "kd": 0.7, "tau_ff": 0.04, "clip": 2.0, "delta": 0.2,
                "bias": True}
+# Rate-loop candidates compared by their delta_min (kp, ki, kd, tau_ff); the first is the
+# plant's default rate loop with the notes' feed-forward.
+CANDIDATES = ((60.0, 100.0, 0.0, 0.03), (40.0, 100.0, 0.5, 0.03), (40.0, 100.0, 0.5, 0.04),
+              (40.0, 100.0, 0.7, 0.04), (40.0, 100.0, 0.8, 0.04))
 
 
 @dataclass(frozen=True)
@@ -466,14 +470,18 @@ def section_c(pool: Any, quick: bool, log: list[str]) -> dict[str, Any]:
         fl.append(("kd 1, lag 0 ms|i", replace(base, kd=1.0, lag_s=0.0, duration_s=20.0)))
         fl.append(("kd 0.9, lag 0 ms|i", replace(base, kd=0.9, lag_s=0.0, duration_s=20.0)))
     res = dict(pool.imap(fly_task, fl))
-    # delta_min of the recommended rate loop (clean verdict, case i 20 s)
-    # (bias on keeps the 0.5 m steady-error test about stability, not about the offset)
+    # delta_min of rate-loop candidates (clean verdict, case i 20 s); bias on keeps the 0.5 m
+    # steady-error test about stability, not about the offset
     short = replace(base, duration_s=20.0)
-    bt = [(short, "clean", 0.02, 0.5, 0.03)]
-    if not quick:
-        bt += [(replace(short, lag_s=lag), "clean", 0.02, 0.5, 0.03)
-               for lag in (0.0, 0.01, 0.03, 0.04)]
-        bt += [(replace(short, rate_hz=f), "clean", 0.02, 0.5, 0.03) for f in (100.0, 500.0)]
+    if quick:
+        cands = [CANDIDATES[0], (R["kp"], R["ki"], R["kd"], R["tau_ff"])]
+        conds = ((250.0, 0.02), (250.0, 0.03))
+    else:
+        cands = list(CANDIDATES)
+        conds = ((250.0, 0.0), (250.0, 0.01), (250.0, 0.02), (250.0, 0.03), (250.0, 0.04),
+                 (100.0, 0.02), (500.0, 0.02))
+    bt = [(replace(short, kp=kp, ki=ki, kd=kd, tau_ff=ff, rate_hz=f, lag_s=lag), "clean",
+           0.02, 0.5, 0.03) for (kp, ki, kd, ff) in cands for (f, lag) in conds]
     bis = list(pool.imap(bisect_task, bt))
 
     log.append("\n### c. Recommended set: kp/ki/kd = {kp:g}/{ki:g}/{kd:g}, tau_ff = {tau_ff:g} s, "
@@ -496,15 +504,22 @@ def section_c(pool: Any, quick: bool, log: list[str]) -> dict[str, Any]:
                       "max err m", "max body rate rad/s", "max thrust N", "chatter",
                       "cargo: err max per phase, m_hat at 20/40/60 s"], rows))
     brows = []
-    for b in bis:
-        s = b["setup"]
-        dmin = b["delta_min"]
-        brows.append([f"{s['rate_hz']:g} Hz", f"{s['lag_s'] * 1000:g} ms", fmt(dmin, 3),
-                      fmt(R["delta"] / dmin if dmin else None, 2), b["note"]])
-    log.append("\ndelta_min of the recommended rate loop and tau_ff (clean verdict, case i 20 s, "
-               "bisection to 3%):\n")
-    log.append(table(["f_c", "motor lag", "delta_min", f"margin at delta {R['delta']:g}",
-                      "note"], brows))
+    for i, (kp, ki, kd, ff) in enumerate(cands):
+        row: list[Any] = [f"{kp:g}/{ki:g}/{kd:g}", f"{ff:g}"]
+        for j in range(len(conds)):
+            b = bis[i * len(conds) + j]
+            dmin = b["delta_min"]
+            if dmin is None:
+                row.append("> 0.5")
+            else:
+                below = "<= " if b["note"].startswith("stable at the bottom") else ""
+                row.append(f"{below}{dmin:.3f} (x{R['delta'] / dmin:.1f})")
+        brows.append(row)
+    log.append("\ndelta_min of rate-loop candidates, clip 2 rad/s (clean verdict, case i 20 s, "
+               f"bisection in [0.02, 0.5] to 3%; in brackets the margin of delta = "
+               f"{R['delta']:g}):\n")
+    log.append(table(["kp/ki/kd", "tau_ff"] + [f"{f:g} Hz, lag {lag * 1000:g} ms"
+                                               for f, lag in conds], brows))
     return {"flights": res, "delta_min": bis, "recommended": R}
 
 

@@ -16,7 +16,8 @@ dialect by dialect (PX4 and ArduCopter):
   body rates are used only when all three are present (all-or-none), else the
   quaternion. ``thrust`` is a climb-rate demand (0.5 = hold altitude) unless
   GUID_OPTIONS bit 3 (value 8) makes it thrust. With no target for
-  GUID_TIMEOUT (3 s) the vehicle levels and holds its altitude.
+  GUID_TIMEOUT (3 s) the vehicle levels, stops turning (keeps its heading) and
+  holds its altitude (zero climb rate).
 * **The actuator path.** SET_ACTUATOR_CONTROL_TARGET group 0 (normalized
   roll, pitch, yaw torque in -1..1 and thrust in 0..1) drives the plant's
   torques directly, scaled by the configured maxima. Real PX4 dropped this

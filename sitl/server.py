@@ -22,7 +22,20 @@ Time:
 
 Reading: every datagram is parsed once with ``parse_buffer`` and each message
 is dispatched by type; bad CRCs, malformed frames, unknown messages and NaN
-fields are counted (``counters``) and ignored.
+fields are counted (``counters``) and ignored. On UDP a datagram is a whole
+number of frames: a partial frame left at its end (truncated, or a length byte
+that lies) is counted and dropped, so it cannot swallow the next datagram.
+SYS_STATUS.errors_comm carries the sum of those counts.
+
+Hot path: the two messages of every lockstep exchange, ODOMETRY out and
+SET_ATTITUDE_TARGET in, go through small hand-rolled codecs
+(:func:`encode_odometry`, :func:`decode_attitude_target`) that produce and
+accept exactly what pymavlink does, at a fraction of its per-message cost;
+anything they do not recognise (and everything when signing is on) takes
+pymavlink's path.
+
+Commands: a parameter a command does not use may be NaN (MAVSDK sends them so);
+a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
 """
 
 from __future__ import annotations
@@ -32,6 +45,8 @@ import os
 import random
 import select
 import signal
+import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -56,6 +71,11 @@ from sitl.autopilot import (
     AutopilotConfig,
 )
 from sitl.dynamics import Plant
+
+try:  # pymavlink uses fastcrc when it is there; so do the fast codecs below
+    from fastcrc.crc16 import mcrf4xx as _crc16
+except ImportError:  # pragma: no cover - then the generic pymavlink path is used
+    _crc16 = None
 
 SYSID, COMPID = 1, 1
 # MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (1024): current common.xml calls the bit
@@ -144,6 +164,10 @@ class SitlServer:
         if opts.gcs_url:
             self._open(opts.gcs_url, None)
         self.mav = self.main.mav
+        self._fds = [c.fd for c in self.conns if getattr(c, "fd", None) is not None]
+        # Hand-rolled codecs for the two hot messages (byte for byte what pymavlink does);
+        # signing needs pymavlink's own path.
+        self._fast = _crc16 is not None and not opts.signing_key
         self.truth: CsvLogWriter | None = None
         if opts.truth_log:
             Path(opts.truth_log).parent.mkdir(parents=True, exist_ok=True)
@@ -181,16 +205,21 @@ class SitlServer:
 
     def send(self, msg: Any) -> None:
         """Pack once, write to every connection."""
-        buf = msg.pack(self.mav)
+        self.send_frame(msg.pack(self.mav))
+
+    def send_frame(self, buf: bytes) -> None:
+        """Write one packed frame (sequence number ``mav.seq``) to every connection."""
         self.mav.seq = (self.mav.seq + 1) % 256
         for c in self.conns:
-            with contextlib.suppress(OSError):
+            try:  # noqa: SIM105 - contextlib.suppress costs ~1 us a message
                 c.write(buf)
+            except OSError:
+                pass
         self.counters["tx_msgs"] += 1
 
     def poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for input, then read and dispatch everything available."""
-        fds = [c.fd for c in self.conns if getattr(c, "fd", None) is not None]
+        fds = self._fds
         if fds and timeout_s > 0:
             try:
                 select.select(fds, [], [], timeout_s)
@@ -198,6 +227,7 @@ class SitlServer:
                 time.sleep(timeout_s)
         elif timeout_s > 0:
             time.sleep(timeout_s)
+        fast = self._fast
         for c in self.conns:
             udp = isinstance(c, mavutil.mavudp)
             mav = c.mav
@@ -208,6 +238,12 @@ class SitlServer:
                     break
                 if not data:
                     break
+                if fast and udp and len(data) > 12 and data[7] == 82:  # SET_ATTITUDE_TARGET
+                    sp = decode_attitude_target(data)
+                    if sp is not None:
+                        self.counters["rx_msgs"] += 1
+                        self._attitude_target(*sp)
+                        continue
                 try:
                     msgs = mav.parse_buffer(data)
                 except Exception:  # pymavlink raises on some malformed input
@@ -352,16 +388,23 @@ class SitlServer:
             self._token_us = stamp_us
 
     def _on_attitude_target(self, m: Any) -> None:
-        if not self._for_us(m):
+        self._attitude_target(m.time_boot_ms, tuple(m.q),
+                              (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate), m.thrust,
+                              m.target_system, m.target_component, m.type_mask)
+
+    def _attitude_target(self, time_boot_ms: int, q: tuple[float, ...],
+                         rates: tuple[float, float, float], thrust: float, target_system: int,
+                         target_component: int, type_mask: int) -> None:
+        if target_system not in (0, SYSID) or target_component not in (0, COMPID):
             self.counters["rx_ignored"] += 1
             return
-        q = tuple(m.q)
-        rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)
-        if not all(math.isfinite(x) for x in (*q, *rates, m.thrust)):
+        isfinite = math.isfinite
+        if not (isfinite(thrust) and isfinite(rates[0]) and isfinite(rates[1])
+                and isfinite(rates[2]) and all(isfinite(x) for x in q)):
             self.counters["rx_nonfinite"] += 1
             return
-        self.ap.handle_attitude_target(self._now_s(), m.type_mask, q, rates, m.thrust)
-        self._token(m.time_boot_ms * 1000)
+        self.ap.handle_attitude_target(self._now_s(), type_mask, q, rates, thrust)
+        self._token(time_boot_ms * 1000)
 
     def _on_actuator_target(self, m: Any) -> None:
         if not self._for_us(m):
@@ -470,11 +513,14 @@ class SitlServer:
             vb = (rot[0] * vel[0] + rot[3] * vel[1] + rot[6] * vel[2],
                   rot[1] * vel[0] + rot[4] * vel[1] + rot[7] * vel[2],
                   rot[2] * vel[0] + rot[5] * vel[1] + rot[8] * vel[2])
-            nan21 = [math.nan] * 21
-            self.send(self.mav.odometry_encode(
-                self.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                pos[0], pos[1], pos[2], list(q), vb[0], vb[1], vb[2], om[0], om[1], om[2],
-                nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+            if self._fast:
+                self.send_frame(encode_odometry(self.mav.seq, self.t_us, pos, q, vb, om))
+            else:
+                nan21 = [math.nan] * 21
+                self.send(self.mav.odometry_encode(
+                    self.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                    pos[0], pos[1], pos[2], list(q), vb[0], vb[1], vb[2], om[0], om[1], om[2],
+                    nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
             self._published_us = self.t_us
         elif name == "LOCAL_POSITION_NED":
             self.send(self.mav.local_position_ned_encode(t_ms, *pos, *vel))
@@ -609,7 +655,6 @@ class SitlServer:
                 self.next_due_us["ODOMETRY"] = self.t_us  # publish the state of the new period
                 self._telemetry_due()
                 last_pub_wall = time.monotonic()
-                self.poll(0.0)
                 continue
             wait_start = time.monotonic()
             self.poll(min(timeout, 0.5))
@@ -635,6 +680,56 @@ class SitlServer:
                 c.close()
 
 
+_SAT = mavlink.MAVLink_set_attitude_target_message
+_SAT_UNPACK = _SAT.unpacker.unpack
+_SAT_SIZE = _SAT.unpacker.size
+_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
+_ODO = mavlink.MAVLink_odometry_message
+_ODO_PACK = _ODO.unpacker.pack
+_ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
+_ODO_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_NAN42 = (math.nan,) * 42
+
+
+def decode_attitude_target(data: bytes) -> tuple[Any, ...] | None:
+    """One datagram holding exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET with a
+    good CRC -> ``(time_boot_ms, q, (roll, pitch, yaw rate), thrust, target_system,
+    target_component, type_mask)``; anything else -> None (then pymavlink parses it).
+
+    The same checks and payload rules as pymavlink's parser (zero-padded truncated
+    payload, extra bytes ignored), without its generic per-message machinery.
+    """
+    n = len(data)
+    if (n < 12 or data[0] != 0xFD or n != data[1] + 12 or data[2] != 0 or data[7] != 82
+            or data[8] != 0 or data[9] != 0):
+        return None
+    if _crc16(data[1:-2] + _SAT_CRC_EXTRA, 0xFFFF) != data[-2] | (data[-1] << 8):
+        return None
+    payload = data[10:-2]
+    if len(payload) < _SAT_SIZE:
+        payload += bytes(_SAT_SIZE - len(payload))
+    (tb, q0, q1, q2, q3, roll, pitch, yaw, thrust, ts, tc, mask) = _SAT_UNPACK(
+        payload[:_SAT_SIZE])
+    return tb, (q0, q1, q2, q3), (roll, pitch, yaw), thrust, ts, tc, mask
+
+
+def encode_odometry(seq: int, t_us: int, pos: Any, q: Any, vel_body: Any, omega: Any) -> bytes:
+    """The ODOMETRY frame the SITL sends (LOCAL_NED / BODY_FRD, covariances unknown,
+    NAIVE estimator, quality 100), packed exactly as pymavlink packs it."""
+    payload = _ODO_PACK(t_us, pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], vel_body[0],
+                        vel_body[1], vel_body[2], omega[0], omega[1], omega[2], *_NAN42,
+                        mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
+                        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+    plen = len(payload)  # MAVLink 2 drops trailing zero bytes (none here: quality is 100)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    frame = _ODO_HEADER.pack(253, plen, 0, 0, seq, SYSID, COMPID,
+                             mavlink.MAVLINK_MSG_ID_ODOMETRY & 0xFFFF,
+                             mavlink.MAVLINK_MSG_ID_ODOMETRY >> 16) + payload[:plen]
+    return frame + _CRC.pack(_crc16(frame[1:] + _ODO_CRC_EXTRA, 0xFFFF))
+
+
 def _reset_parser(mav: Any) -> None:
     """Drop a pymavlink parser's buffered partial frame."""
     mav.buf = bytearray()
@@ -658,12 +753,23 @@ def serve(server: SitlServer) -> None:
     """Run with SIGINT / SIGTERM ending the loop cleanly (the truth log is closed)."""
     signal.signal(signal.SIGTERM, server.stop)
     signal.signal(signal.SIGINT, server.stop)
+    # A signal also wakes a poll() blocked in select (lockstep waits up to 0.5 s there).
+    wake_r, wake_w = socket.socketpair()
+    wake_r.setblocking(False)
+    wake_w.setblocking(False)
+    signal.set_wakeup_fd(wake_w.fileno(), warn_on_full_buffer=False)
+    server._fds.append(wake_r.fileno())
     if not server.opts.quiet:
         mode = "lockstep" if server.opts.lockstep else f"real time x{server.opts.speed:g}"
         print(f"offboard sitl: {server.ap.cfg.dialect} on {server.opts.url}"
               f"{' from ' + server.opts.bind if server.opts.bind else ''}, {mode}",
               file=sys.stderr, flush=True)
-    server.run()
+    try:
+        server.run()
+    finally:
+        signal.set_wakeup_fd(-1)
+        wake_r.close()
+        wake_w.close()
     if not server.opts.quiet:
         c = server.counters
         print(f"offboard sitl: stopped at t = {server.t_us / 1e6:.3f} s; rx {c['rx_msgs']} "

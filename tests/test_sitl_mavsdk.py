@@ -32,8 +32,8 @@ def _load_mavsdk() -> Any:
     try:
         import mavsdk
         from mavsdk import asyncio as mavsdk_asyncio
-    except ImportError as exc:
-        pytest.skip(f"the mavsdk package is not installed: {exc}")
+    except ImportError as exc:  # not installed, or the gRPC-based mavsdk < 4
+        pytest.skip(f"needs the native mavsdk package (>= 4): {exc}")
     except OSError as exc:  # libcmavsdk.so cannot be loaded on this machine
         pytest.skip(f"mavsdk's native library cannot run here: {exc}")
     return mavsdk, mavsdk_asyncio
