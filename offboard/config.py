@@ -334,7 +334,7 @@ CONTROLLER_SCHEMA: Schema = {
     },
     "bias_compensation": Spec("bool", False),
     "yaw": {
-        "mode": _choice("none", "none", "hold", "track"),
+        "mode": _choice("hold", "none", "hold", "track"),
         "kp": _f(2.0, 0.0, 100.0),
         "kd": _f(3.0, 0.0, 100.0),
     },

@@ -50,7 +50,7 @@ controller:
     j_ratio_min: 0.3
     j_ratio_max: 3.0
   yaw:
-    mode: none
+    mode: hold             # hold the start heading (none: the paper, tau3 = 0)
 vehicle:
   m_min_kg: 0.1
   m_max_kg: 0.3
