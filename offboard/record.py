@@ -33,54 +33,49 @@ class FlightRecord:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-def add_row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, float],
-         cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> None:
+def make_row(st: VehicleState, ref_pos: tuple[float, float, float],
+             cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> tuple:
+    """One row of ``flight.csv``, in :data:`CSV_COLUMNS` order."""
     r = st.rot_body_to_ned
-    c = rec.columns
-    ex = st.pos_ned_m[0] - ref_pos[0]
-    ey = st.pos_ned_m[1] - ref_pos[1]
-    ez = st.pos_ned_m[2] - ref_pos[2]
-    c["t_s"].append(st.t_s)
-    c["x_m"].append(st.pos_ned_m[0])
-    c["y_m"].append(st.pos_ned_m[1])
-    c["z_m"].append(st.pos_ned_m[2])
-    c["xd_m"].append(ref_pos[0])
-    c["yd_m"].append(ref_pos[1])
-    c["zd_m"].append(ref_pos[2])
-    c["err_m"].append(math.sqrt(ex * ex + ey * ey + ez * ez))  # against the true reference
-    c["vx_m_s"].append(st.vel_ned_m_s[0])
-    c["vy_m_s"].append(st.vel_ned_m_s[1])
-    c["vz_m_s"].append(st.vel_ned_m_s[2])
-    c["roll_rad"].append(math.atan2(r[7], r[8]))
-    c["pitch_rad"].append(-math.asin(max(-1.0, min(1.0, r[6]))))
-    c["yaw_rad"].append(math.atan2(r[3], r[0]))
-    c["p_rad_s"].append(st.omega_frd_rad_s[0])
-    c["q_rad_s"].append(st.omega_frd_rad_s[1])
-    c["r_rad_s"].append(st.omega_frd_rad_s[2])
-    c["thrust_n"].append(cmd.thrust_n)
-    c["thrust_bound_paper_n"].append(status.thrust_bound_paper_n)
-    c["thrust_bound_rigorous_n"].append(status.thrust_bound_rigorous_n)
+    px, py, pz = st.pos_ned_m
+    xd, yd, zd = ref_pos
+    ex, ey, ez = px - xd, py - yd, pz - zd
+    vx, vy, vz = st.vel_ned_m_s
+    p, q, rr = st.omega_frd_rad_s
+    nan = math.nan
     if isinstance(cmd, TorqueCommand):
-        tau, wc = cmd.torque_frd_nm, (math.nan, math.nan, math.nan)
+        tx, ty, tz = cmd.torque_frd_nm
+        wx = wy = wz = nan
     else:
-        tau, wc = (math.nan, math.nan, math.nan), cmd.omega_frd_rad_s
-    c["tau_x_nm"].append(tau[0])
-    c["tau_y_nm"].append(tau[1])
-    c["tau_z_nm"].append(tau[2])
-    c["wx_cmd_rad_s"].append(wc[0])
-    c["wy_cmd_rad_s"].append(wc[1])
-    c["wz_cmd_rad_s"].append(wc[2])
-    c["m_hat_kg"].append(status.m_hat_kg)
-    c["m_true_kg"].append(m_true)
+        tx = ty = tz = nan
+        wx, wy, wz = cmd.omega_frd_rad_s
     b = status.b1_hat_m_s2
-    c["b1x_hat_m_s2"].append(b[0])
-    c["b1y_hat_m_s2"].append(b[1])
-    c["b1z_hat_m_s2"].append(b[2])
-    c["j1_hat_kg_m2"].append(status.j_hat_kg_m2[0])
-    c["j2_hat_kg_m2"].append(status.j_hat_kg_m2[1])
-    c["z3a"].append(status.z3[0])
-    c["z3b"].append(status.z3[1])
-    c["vdot_rhs"].append(status.vdot_rhs)
+    jh = status.j_hat_kg_m2
+    z3 = status.z3
+    return (
+        st.t_s, px, py, pz, xd, yd, zd,
+        math.sqrt(ex * ex + ey * ey + ez * ez),  # against the true reference
+        vx, vy, vz,
+        math.atan2(r[7], r[8]), -math.asin(max(-1.0, min(1.0, r[6]))), math.atan2(r[3], r[0]),
+        p, q, rr, cmd.thrust_n, status.thrust_bound_paper_n, status.thrust_bound_rigorous_n,
+        tx, ty, tz, wx, wy, wz, status.m_hat_kg, m_true, b[0], b[1], b[2], jh[0], jh[1],
+        z3[0], z3[1], status.vdot_rhs,
+    )
+
+
+def add_row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, float],
+            cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> None:
+    """Append one tick to the record's columns."""
+    c = rec.columns
+    for name, v in zip(CSV_COLUMNS, make_row(st, ref_pos, cmd, status, m_true)):
+        c[name].append(v)
+
+
+def columns_from_rows(names: tuple[str, ...], rows: list[tuple]) -> dict[str, list[float]]:
+    """Rows (tuples in ``names`` order) -> columns."""
+    if not rows:
+        return {n: [] for n in names}
+    return {n: list(col) for n, col in zip(names, zip(*rows))}
 
 
 def thrust_bounds(params: ControllerParams, traj: Trajectory, t0_s: float, t1_s: float

@@ -33,7 +33,14 @@ from offboard.link.connection import Link, LinkError, mavlink
 from offboard.link.messages import actuator_setpoint, odometry_to_state, rate_setpoint
 from offboard.log import CsvLogWriter, write_json
 from offboard.preflight import PreflightReport
-from offboard.record import CSV_COLUMNS, FlightRecord, add_row, summarize, thrust_bounds
+from offboard.record import (
+    CSV_COLUMNS,
+    FlightRecord,
+    columns_from_rows,
+    make_row,
+    summarize,
+    thrust_bounds,
+)
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
@@ -79,9 +86,8 @@ class Runner:
         self.out = Path(opts.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.ctrl = BacksteppingController(mission.controller)
-        self.rec = FlightRecord()
-        for c in LINK_COLUMNS:
-            self.rec.columns[c] = []
+        self.rows: list[tuple] = []  # flight.csv rows; columns are built at the end
+        self.last_err_m = math.nan
         self.stats = LinkStats()
         self.machine = fsm.MissionFSM(mission, preflight)
         self.csv: CsvLogWriter | None = None
@@ -276,18 +282,17 @@ class Runner:
             if other_clipped:
                 self.stats.torque_clips += 1
             self._log(st, ref.pos_ned_m, cmd, status, phase, latency_ms, dt)
-            self._named_values(st.t_s, self.rec.columns["err_m"][-1], status)
+            self._named_values(st.t_s, self.last_err_m, status)
         self._status(st, phase, status)
 
     def _log(self, st: VehicleState, ref_pos: Any, cmd: Any, status: Any, phase: str,
              latency_ms: float, dt: float) -> None:
-        c = self.rec.columns
-        add_row(self.rec, st, ref_pos, cmd, status, math.nan)
-        c["phase"].append(_PHASE_CODES.get(phase, -1))
-        c["latency_ms"].append(latency_ms)
-        c["dt_s"].append(dt)
+        row = (*make_row(st, ref_pos, cmd, status, math.nan), _PHASE_CODES.get(phase, -1),
+               latency_ms, dt)
+        self.rows.append(row)
+        self.last_err_m = row[7]
         if self.csv is not None:
-            self.csv.write([c[k][-1] for k in self.csv.columns])
+            self.csv.write(row)
         self._maybe_flush()
 
     def _maybe_flush(self) -> None:
@@ -360,7 +365,7 @@ class Runner:
         tx = lc["tx_msgs"] - getattr(self, "_tx_prev", 0)
         self._rx_prev, self._tx_prev = lc["rx_msgs"], lc["tx_msgs"]
         if status is not None:
-            err = self.rec.columns["err_m"][-1]
+            err = self.last_err_m
             bound = status.thrust_bound_rigorous_n
             line = (f"t {st.t_s:7.2f} s  {self.machine.phase_name:9s} |z1| {err:6.3f} m  "
                     f"m_hat {status.m_hat_kg:5.3f} kg  T/Tb {status.thrust_n / bound:4.2f}  "
@@ -398,10 +403,11 @@ class Runner:
         else:
             bp = br = math.nan
         s: dict[str, Any] = {"exit_reason": self.exit_reason}
-        if self.rec.columns["t_s"]:
-            s.update(summarize(self.rec, m.duration_s, m.rate_hz, m.controller.output, bp, br,
+        if self.rows:
+            rec = FlightRecord(columns_from_rows((*CSV_COLUMNS, *LINK_COLUMNS), self.rows))
+            s.update(summarize(rec, m.duration_s, m.rate_hz, m.controller.output, bp, br,
                                self.stats.thrust_clips, self.exit_reason))
-            s.update(self._track_stats())
+            s.update(self._track_stats(rec))
         lat = sorted(self.stats.latencies_ms)
         s.update({
             "exit_reason": self.exit_reason,
@@ -429,9 +435,9 @@ class Runner:
         })
         return s
 
-    def _track_stats(self) -> dict[str, Any]:
+    def _track_stats(self, rec: FlightRecord) -> dict[str, Any]:
         """Error statistics of the tracking phase alone (the last 10 s of it)."""
-        c = self.rec.columns
+        c = rec.columns
         code = _PHASE_CODES["track"]
         t = [tt for tt, ph in zip(c["t_s"], c["phase"]) if ph == code]
         e = [ee for ee, ph in zip(c["err_m"], c["phase"]) if ph == code]
