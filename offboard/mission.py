@@ -1418,6 +1418,10 @@ class MissionFSM:
         if self._stage == "":
             self._stage = "mode"
         if self._stage == "mode":
+            if (MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED) in o.acks:
+                # The autopilot took the land mode: stop commanding now (its heartbeat,
+                # which confirms the mode, may be up to a second away).
+                self._stream = False
             act = land_mode(self.dialect)
             st, why = self._exchange(act, f"mode {act.name}", MAV_CMD_DO_SET_MODE, True, done)
             if st == "fail":
