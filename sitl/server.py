@@ -6,6 +6,11 @@ Transport as PX4 SITL does it: by default the SITL sends from 127.0.0.1:14580 to
 stream (``--gcs``) serves a ground station, typically ``udpout:127.0.0.1:14550``.
 MAVLink 2, sysid 1, compid 1. Every timestamp comes from sim time.
 
+Sockets stay on loopback unless told otherwise: a ``udpout:`` link to a loopback
+address with no ``bind`` (the ``--gcs`` stream, ``--bind none``) is bound to an
+ephemeral port on 127.0.0.1 rather than left for the kernel to bind on every
+interface at the first send.
+
 Time:
 
 * **Real time** (``speed`` x): the plant steps as the wall clock passes.
@@ -27,6 +32,14 @@ number of frames: a partial frame left at its end (truncated, or a length byte
 that lies) is counted and dropped, so it cannot swallow the next datagram.
 SYS_STATUS.errors_comm carries the sum of those counts.
 
+Signing (``signing_key``): every frame sent is signed, and only correctly signed
+MAVLink 2 frames are accepted (RADIO_STATUS may come unsigned, as ArduPilot allows).
+An unsigned or wrongly signed frame is dropped and counted in
+``rx_unsigned_rejected``, which errors_comm includes; SYS_STATUS.errors_count1
+carries it alone and errors_count2 pymavlink's count of bad signatures, and so does
+the summary line on exit. A forged frame cannot lock a genuine sender out (see
+:func:`offboard.link.connection.guard_stream_timestamps`).
+
 Hot path: the two messages of every lockstep exchange, ODOMETRY out and
 SET_ATTITUDE_TARGET in, go through small hand-rolled codecs
 (:func:`encode_odometry`, :func:`decode_attitude_target`) that produce and
@@ -40,6 +53,7 @@ a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import os
 import random
@@ -61,6 +75,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.geometry import rot_to_euler, rot_to_quat
+from offboard.link.connection import guard_stream_timestamps
 from offboard.log import CsvLogWriter
 from sitl.autopilot import (
     ACCEPTED,
@@ -189,10 +204,15 @@ class SitlServer:
         if bind and url.startswith("udpout:"):
             host, port = bind.rsplit(":", 1)
             conn.port.bind((host, int(port)))
+        elif url.startswith("udpout:") and _is_loopback(conn.destination_addr[0]):
+            # unbound, the kernel would bind 0.0.0.0 at the first send: reachable from
+            # every interface, and every datagram read is obeyed
+            conn.port.bind(("127.0.0.1", 0))
         conn.mav.robust_parsing = True
         if self.opts.signing_key:
             conn.setup_signing(self.opts.signing_key, sign_outgoing=True,
                                allow_unsigned_callback=self._allow_unsigned)
+            guard_stream_timestamps(conn.mav)
         self.conns.append(conn)
         return conn
 
@@ -202,6 +222,16 @@ class SitlServer:
         if not ok:
             self.counters["rx_unsigned_rejected"] += 1
         return ok
+
+    def bad_signatures(self) -> int:
+        """Frames whose signature failed the check (pymavlink's count, every link)."""
+        return sum(int(c.mav.signing.badsig_count) for c in self.conns)
+
+    def comm_errors(self) -> int:
+        """Every frame dropped on input: SYS_STATUS.errors_comm."""
+        c = self.counters
+        return (c["rx_bad_crc"] + c["rx_bad_frame"] + c["rx_unknown_msg"] + c["rx_nonfinite"]
+                + c["rx_unsigned_rejected"])
 
     def send(self, msg: Any) -> None:
         """Pack once, write to every connection."""
@@ -266,6 +296,8 @@ class SitlServer:
             reason = str(getattr(m, "reason", ""))
             if "CRC" in reason or "crc" in reason:
                 self.counters["rx_bad_crc"] += 1
+            elif "signature" in reason:
+                pass  # counted in rx_unsigned_rejected by _allow_unsigned
             elif "unknown" in reason.lower():
                 self.counters["rx_unknown_msg"] += 1
             else:
@@ -490,10 +522,10 @@ class SitlServer:
             return
         if name == "SYS_STATUS":
             sensors = 1 | 2 | 4 | 8 | 32 | 1024 | 32768  # gyro acc mag baro flow? motors rc
-            bad = (self.counters["rx_bad_crc"] + self.counters["rx_bad_frame"]
-                   + self.counters["rx_unknown_msg"] + self.counters["rx_nonfinite"])
-            self.send(self.mav.sys_status_encode(sensors, sensors, sensors, 0, 16000, -1, 100,
-                                                 0, min(bad, 65535), 0, 0, 0, 0))
+            self.send(self.mav.sys_status_encode(
+                sensors, sensors, sensors, 0, 16000, -1, 100, 0, min(self.comm_errors(), 65535),
+                min(self.counters["rx_unsigned_rejected"], 65535),
+                min(self.bad_signatures(), 65535), 0, 0))
             return
         if name == "EXTENDED_SYS_STATE":
             self.send(self.mav.extended_sys_state_encode(0, ap.landed_state()))
@@ -738,6 +770,13 @@ def _reset_parser(mav: Any) -> None:
     mav.have_prefix_error = False
 
 
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
 def _param_id(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
@@ -774,5 +813,7 @@ def serve(server: SitlServer) -> None:
         c = server.counters
         print(f"offboard sitl: stopped at t = {server.t_us / 1e6:.3f} s; rx {c['rx_msgs']} "
               f"(bad crc {c['rx_bad_crc']}, bad frame {c['rx_bad_frame']}, unknown "
-              f"{c['rx_unknown_msg']}, nan {c['rx_nonfinite']}), tx {c['tx_msgs']}",
+              f"{c['rx_unknown_msg']}, nan {c['rx_nonfinite']}, unsigned rejected "
+              f"{c['rx_unsigned_rejected']}, bad signature {server.bad_signatures()}), "
+              f"tx {c['tx_msgs']}",
               file=sys.stderr, flush=True)

@@ -4,9 +4,16 @@ Wraps a pymavlink connection URL (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``,
 a serial device with ``,BAUD``). ``poll(timeout_s)`` waits at most
 ``timeout_s`` for input and returns every decoded message that arrived, in
 order; nothing is filtered away (unlike a ``recv_match`` loop). Bad frames
-are counted, not raised. Every received and sent message can be written to a
+are counted, not raised (``rx_bad`` counts every dropped frame, including those
+rejected for their signature, which ``rx_unsigned_rejected`` counts as well). On
+UDP a datagram is a whole number of frames: a partial frame left at its end
+(truncated, or a length byte that lies) is counted and dropped, so it cannot
+swallow the next datagram. Every received and sent message can be written to a
 ``.tlog`` (pymavlink's format: 8-byte big-endian microseconds, then the raw
 frame), which pymavlink's tools read.
+
+With a signing key, only correctly signed MAVLink 2 frames are accepted, and a
+forged frame cannot lock a sender out (see :func:`guard_stream_timestamps`).
 """
 
 from __future__ import annotations
@@ -55,6 +62,7 @@ class Link:
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id,
                                     allow_unsigned_callback=self._allow_unsigned)
+            guard_stream_timestamps(self.mav)
 
     def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
         self.counters["rx_unsigned_rejected"] += 1
@@ -88,7 +96,14 @@ class Link:
                 msgs = self.mav.parse_buffer(data)
             except Exception:  # pymavlink raises on some malformed input
                 self.counters["rx_bad"] += 1
+                if self._is_udp:
+                    reset_parser(self.mav)
                 continue
+            if self._is_udp and self.mav.buf_len() > 0:
+                # A datagram holds whole frames: a partial one left over (truncated, or a
+                # length byte that lies) must not swallow the next datagram.
+                self.counters["rx_bad"] += 1
+                reset_parser(self.mav)
             for m in msgs or ():
                 if m.get_type() == "BAD_DATA":
                     self.counters["rx_bad"] += 1
@@ -127,4 +142,38 @@ def _stamp() -> bytes:
     return struct.pack(">Q", int(time.time() * 1e6) & ~3)
 
 
-__all__ = ["Link", "LinkError", "mavlink"]
+def reset_parser(mav: Any) -> None:
+    """Drop a pymavlink parser's buffered partial frame."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
+def guard_stream_timestamps(mav: Any) -> None:
+    """Keep a signed stream's replay timestamp only when the frame's signature is good.
+
+    pymavlink's ``check_signature`` stores the timestamp of a stream (link id, sysid,
+    compid) before it checks the signature, so one forged frame (any key, the real
+    sender's ids, a timestamp near 2**48) makes every later genuine frame of that
+    stream "old" and locks the sender out for good. This wraps the parser's check so
+    a failed check leaves the stream's timestamp as it was.
+    """
+    check = mav.check_signature
+
+    def checked(msgbuf: Any, src_system: int, src_component: int) -> bool:
+        stamps = mav.signing.stream_timestamps
+        key = (msgbuf[-13], src_system, src_component)
+        before = stamps.get(key)
+        ok = bool(check(msgbuf, src_system, src_component))
+        if not ok:
+            if before is None:
+                stamps.pop(key, None)
+            else:
+                stamps[key] = before
+        return ok
+
+    mav.check_signature = checked
+
+
+__all__ = ["Link", "LinkError", "guard_stream_timestamps", "mavlink", "reset_parser"]
