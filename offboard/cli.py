@@ -103,6 +103,12 @@ def cmd_sitl(a: argparse.Namespace) -> int:
     from sitl.plantconfig import autopilot_config, load_plant
     from sitl.server import Noise, ServerOptions, SitlServer, serve
 
+    for what, url in (("--connect", a.connect), ("--gcs", a.gcs), ("--bind", a.bind)):
+        host = _url_host(url)
+        if host is not None and not _is_loopback(host) and not a.allow_remote:
+            print(f"error: {what} {url}: {host} is not a loopback address; the SITL binds "
+                  f"loopback unless told otherwise (--allow-remote)", file=sys.stderr)
+            return EXIT_CONFIG
     plant_cfg = load_plant(a.plant)
     ap_cfg = autopilot_config(plant_cfg, a.autopilot)
     raw = plant_cfg.raw
@@ -134,6 +140,29 @@ def cmd_sitl(a: argparse.Namespace) -> int:
         return EXIT_CONFIG
     serve(server)
     return EXIT_OK
+
+
+def _url_host(url: str | None) -> str | None:
+    """The host of a network URL (udpin:/udpout:/tcp:/tcpin: or HOST:PORT), else None."""
+    if not url or url in ("none",):
+        return None
+    parts = url.split(":")
+    if len(parts) == 3 and parts[0] in ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin"):
+        return parts[1]
+    if len(parts) == 2 and parts[1].isdigit():
+        return parts[0]
+    return None
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _read_key(path: str) -> bytes:
@@ -259,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--duration", type=float, default=None, help="stop after this sim time (s)")
     q.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
     q.add_argument("--quiet", action="store_true", help="no status lines on stderr")
+    q.add_argument("--allow-remote", action="store_true",
+                   help="allow non-loopback addresses (the SITL obeys whoever reaches it)")
     q.set_defaults(func=cmd_sitl)
 
     c = sub.add_parser("check", help="validate a mission and run its pre-flight check")

@@ -425,8 +425,10 @@ class ObservationBuilder:
     """
 
     def __init__(self, target_sysid: int | None = None,
-                 target_compid: int | None = None) -> None:
+                 target_compid: int | None = None,
+                 own_ids: tuple[int, int] | None = None) -> None:
         self.target_sysid, self.target_compid = target_sysid, target_compid
+        self.own_ids = own_ids  # COMMAND_ACKs addressed elsewhere are not ours
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_rx_s: float | None = None
         self.autopilot_version: AutopilotVersion | None = None
@@ -472,6 +474,11 @@ class ObservationBuilder:
                                         msg.custom_mode, msg.system_status,  # type: ignore[attr-defined]
                                         msg.type), rx_s)  # type: ignore[attr-defined]
         elif t == "COMMAND_ACK":
+            if self.own_ids is not None:
+                ts = getattr(msg, "target_system", 0) or 0
+                tc = getattr(msg, "target_component", 0) or 0
+                if (ts and ts != self.own_ids[0]) or (tc and tc != self.own_ids[1]):
+                    return False  # an answer to somebody else's command
             self.on_ack(msg.command, msg.result)  # type: ignore[attr-defined]
         elif t == "PARAM_VALUE":
             name = msg.param_id  # type: ignore[attr-defined]

@@ -129,8 +129,8 @@ def loopback_address(value: str, what: str = "address") -> tuple[str, int]:
         raise NetemError(f"{what} = {value!r}: {host!r} is not an IP address; netem relays "
                          f"on loopback only (127.0.0.0/8)") from None
     if ip.version != 4 or not ip.is_loopback:
-        raise NetemError(f"{what} = {value!r}: {host} is not a loopback address; netem "
-                         f"relays on loopback only (127.0.0.0/8)")
+        raise NetemError(f"{what} = {value!r}: {host} is not an IPv4 loopback address; "
+                         f"netem relays on loopback only (127.0.0.0/8)")
     try:
         port = int(port_s)
     except ValueError:

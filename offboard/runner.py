@@ -105,7 +105,10 @@ class Runner:
         self.interrupts = 0
         self.curve = mission.vehicle.thrust_curve or ThrustCurve(
             max(mission.vehicle.thrust_max_n or 0.0, 1e-3))
-        self.obs = fsm.ObservationBuilder(mission.link.target_sysid, mission.link.target_compid)
+        own_sysid = mission.link.sysid if mission.link.sysid is not None else \
+            mission.link.target_sysid
+        self.obs = fsm.ObservationBuilder(mission.link.target_sysid, mission.link.target_compid,
+                                          (own_sysid, mission.link.compid))
         self._last_flush = time.monotonic()
         self._last_hb = 0.0
         self._last_status = 0.0

@@ -250,3 +250,13 @@ def test_port_in_use(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
         rc = main(["sitl", "--bind", f"127.0.0.1:{port}", "--duration", "1", "--quiet"])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and str(port) in err, err
+
+
+@pytest.mark.parametrize("argv", [["--connect", "udpin:0.0.0.0:14999"],
+                                  ["--gcs", "udpout:192.0.2.1:14550"],
+                                  ["--bind", "0.0.0.0:14581"]])
+def test_sitl_refuses_non_loopback(capsys: pytest.CaptureFixture, argv: list[str]) -> None:
+    """The SITL binds loopback unless told otherwise (--allow-remote)."""
+    rc = main(["sitl", *argv, "--duration", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not a loopback address" in err and "--allow-remote" in err

@@ -1032,3 +1032,15 @@ def test_torque_output_refused_where_unsupported(dialect: str, version: int,
     if refused:
         assert "controller.output: rate" in why
     assert fsm.torque_output_unsupported("rate", dialect, fsm.AutopilotVersion(version, 0)) is None
+
+
+def test_acks_for_somebody_else_are_ignored() -> None:
+    """A COMMAND_ACK addressed to another system (a rogue's command) is not ours."""
+    b = fsm.ObservationBuilder(1, 1, own_ids=(1, 191))
+    assert not b.observe(_Msg("COMMAND_ACK", command=400, result=0, target_system=66,
+                              target_component=1), 1.0)
+    assert b.observe(_Msg("COMMAND_ACK", command=400, result=0, target_system=1,
+                          target_component=191), 1.0)
+    assert b.observe(_Msg("COMMAND_ACK", command=176, result=0, target_system=0,
+                          target_component=0), 1.0)
+    assert b.build(1.1).acks == ((400, 0), (176, 0))

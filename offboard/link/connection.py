@@ -51,6 +51,11 @@ class Link:
             raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
+        if isinstance(self.conn, mavutil.mavudp) and not self.conn.udp_server:
+            host = self.conn.destination_addr[0]
+            if host.startswith("127.") or host == "localhost":
+                with contextlib.suppress(OSError):  # a udpout to loopback listens on loopback
+                    self.conn.port.bind(("127.0.0.1", 0))
         self.mav = self.conn.mav
         self.mav.robust_parsing = True
         self.sysid = sysid
