@@ -18,6 +18,7 @@ forged frame cannot lock a sender out (see :func:`guard_stream_timestamps`).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import struct
@@ -26,10 +27,10 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import contextlib
-
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.link.fastcodec import FAST_ODOMETRY, decode_odometry
 
 
 class LinkError(Exception):
@@ -64,6 +65,8 @@ class Link:
                          "rx_unsigned_rejected": 0}
         self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115
         self._is_udp = isinstance(self.conn, mavutil.mavudp)
+        # fast ODOMETRY decoding: UDP (one datagram, whole frames) and no signing to check
+        self._fast = FAST_ODOMETRY and self._is_udp and signing_key is None
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id,
                                     allow_unsigned_callback=self._allow_unsigned)
@@ -97,6 +100,14 @@ class Link:
             if not data:
                 break
             self.counters["rx_bytes"] += len(data)
+            if self._fast and data[0] == 0xFD:
+                m = decode_odometry(data)  # the state message, every tick: skip pymavlink
+                if m is not None:
+                    self.counters["rx_msgs"] += 1
+                    if self._tlog is not None:
+                        self._tlog.write(_stamp() + data)
+                    out.append(m)
+                    continue
             try:
                 msgs = self.mav.parse_buffer(data)
             except Exception:  # pymavlink raises on some malformed input
