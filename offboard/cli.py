@@ -332,6 +332,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``offboard`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["netem"]:  # its own parser: argparse.REMAINDER drops leading options
+        from offboard import netem
+
+        return int(netem.main(argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

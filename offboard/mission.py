@@ -1048,6 +1048,8 @@ class MissionFSM:
     def _check_link(self) -> None:
         o, link = self._obs, self.mission.link
         age = math.inf if o.heartbeat_rx_s is None else self._now - o.heartbeat_rx_s
+        if o.state_rx_s is not None:  # states from the autopilot prove the link alive too
+            age = min(age, self._now - o.state_rx_s)
         if age <= link.heartbeat_timeout_s:
             return
         why = (f"link lost: no heartbeat for {age:.1f} s (link.heartbeat_timeout_s = "

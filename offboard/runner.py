@@ -401,7 +401,8 @@ class Runner:
     def summary(self) -> dict[str, Any]:
         """The flight summary plus link statistics."""
         m = self.mission
-        if self.plan is not None:
+        if (self.plan is not None and math.isfinite(self.plan.t0_s)
+                and math.isfinite(self.plan.t_end_s)):
             bp, br = thrust_bounds(m.controller, self.plan, self.plan.t0_s, self.plan.t_end_s)
         else:
             bp = br = math.nan

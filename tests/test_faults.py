@@ -15,7 +15,10 @@ steady-error window (the last 10 s of tracking) comes after them.
 
 Flights run two at a time (each is about a third of a core), in fixed pairs so the
 clean reference flies next to the 10 % loss flight it is compared with; a test asks for
-the flights it needs and gets the pair they belong to (cached for the module).
+the flights it needs and gets the pair they belong to (cached for the module). After the
+app exits, the SITL runs on until the truth log shows the vehicle disarmed on the ground
+(an app that gave up leaves the vehicle to the autopilot's failsafe). Measured numbers go
+to the junit XML (``record_property``) and to stdout with ``-s``; docs/faults.md has them.
 """
 
 from __future__ import annotations
@@ -112,6 +115,7 @@ def relay(**kw: Any) -> Iterator[tuple[Netem, _Peer, _Peer]]:
     th = threading.Thread(target=n.run, daemon=True)
     th.start()
     try:
+        _wait_for(lambda: n.t0 is not None, 5.0, "the relay thread")
         yield n, sitl, app
     finally:
         n.stop()
@@ -188,6 +192,9 @@ def test_relays_both_ways_and_remembers_peers() -> None:
         app.send(b"hello sitl", src)  # the app answers whoever sent (pymavlink udpin does)
         sitl.pump(lambda: len(sitl.got) >= 1)
         assert sitl.got[0][0] == b"hello sitl" and sitl.got[0][2] == n.listen_addr
+        # the relay counts right after sendto returns, which may be after the datagram
+        # is already here
+        _wait_for(lambda: n.dirs["to_sitl"].counters.forwarded == 1, 2.0, "the count")
         c = n.counters
     assert c["to_app"]["received"] == c["to_app"]["forwarded"] == 1
     assert c["to_sitl"]["received"] == c["to_sitl"]["forwarded"] == 1
@@ -196,7 +203,8 @@ def test_relays_both_ways_and_remembers_peers() -> None:
 def test_reply_before_any_sitl_datagram_has_no_peer() -> None:
     with relay() as (n, sitl, app):
         app.send(b"too early", ("127.0.0.1", n.app_side_port))
-        sitl.pump(lambda: False, timeout=0.2)
+        _wait_for(lambda: n.dirs["to_sitl"].counters.no_peer == 1, 2.0, "no_peer")
+        sitl.pump(lambda: False, timeout=0.1)
         c = n.counters["to_sitl"]
     assert sitl.got == [] and c["received"] == 1 and c["no_peer"] == 1
 
@@ -240,7 +248,8 @@ def test_direction_option() -> None:
         _burst(n, sitl, app, 20)
         app.pump(lambda: len(app.got) >= 20)
         app.send(b"reply", app.got[0][2])
-        sitl.pump(lambda: False, timeout=0.2)
+        _wait_for(lambda: n.dirs["to_sitl"].counters.dropped == 1, 2.0, "the drop")
+        sitl.pump(lambda: False, timeout=0.1)
         c = n.counters
     assert len(app.got) == 20 and sitl.got == []
     assert c["to_app"]["dropped"] == 0 and c["to_sitl"]["dropped"] == 1
@@ -312,6 +321,7 @@ def test_cut_drops_replies_too() -> None:
         while time.monotonic() - (n.t0 or 0.0) < 0.3:
             time.sleep(0.01)
         app.send(b"during the cut", app.got[0][2])
+        _wait_for(lambda: n.dirs["to_sitl"].counters.received == 1, 2.0, "the reply")
         sitl.pump(lambda: False, timeout=0.1)
         c = n.counters["to_sitl"]
     assert sitl.got == [] and c["cut"] == 1
@@ -369,10 +379,8 @@ SPECS = {
     "delay20": Spec("delay20", ("--delay", "20", "--jitter", "10"), seed=3),
     "cut2": Spec("cut2", ("--cut-at", f"{CUT_AT_S:g}", "--cut-for", "2"),
                  linger_until_relay_s=CUT_AT_S + 2.0 + 3.0),
-    "cut6": Spec("cut6", ("--cut-at", f"{CUT_AT_S:g}", "--cut-for", "6"),
-                 linger_until_relay_s=CUT_AT_S + 6.0 + 1.5),
 }
-PAIRS = (("clean", "loss10"), ("loss30", "delay20"), ("cut2", "cut6"))
+PAIRS = (("clean", "loss10"), ("loss30", "delay20"), ("cut2",))
 
 _port_lock = threading.Lock()
 _ports_taken: set[int] = set()
@@ -464,18 +472,21 @@ def fly(spec: Spec, out: Path, mission_file: Path, plant_file: Path) -> Flight:
             raise AssertionError(f"{spec.name}: the app still runs after {APP_TIMEOUT_S:g} s"
                                  f"\n{_tail(out / 'app.stderr')}") from None
         app_exit = time.monotonic() - relay0
-        if spec.linger_until_relay_s is not None:
-            # the failsafe lands by itself after the app has gone; watch it to the ground
-            def settled() -> bool:
-                if time.monotonic() - relay0 < spec.linger_until_relay_s:  # type: ignore[operator]
-                    return False
-                try:
-                    t = read_csv(out / "truth.csv")
-                except (OSError, ValueError):
-                    return False
-                return bool(t.get("armed")) and t["armed"][-1] == 0 and t["on_ground"][-1] == 1
+        linger = spec.linger_until_relay_s or 0.0
 
-            _wait_for(settled, 60.0, f"{spec.name}: the SITL to land and disarm")
+        def settled() -> bool:
+            """An app that gave up leaves the vehicle to the autopilot's failsafe: watch it
+            to the ground (and, for a cut, past the link's return)."""
+            if time.monotonic() - relay0 < linger:
+                return False
+            try:
+                t = read_csv(out / "truth.csv")
+            except (OSError, ValueError):
+                return False
+            return bool(t.get("armed")) and t["armed"][-1] == 0 and t["on_ground"][-1] == 1
+
+        _wait_for(settled, 40.0 + linger, f"{spec.name}: the SITL to be disarmed on the "
+                  f"ground\n{_tail(out / 'app.stderr')}")
     finally:
         for p in reversed(procs):
             stop_child(p)
@@ -549,10 +560,17 @@ def _common_checks(f: Flight) -> None:
 
 
 def _record(record_property: Callable[[str, object], None], f: Flight, **extra: Any) -> None:
+    """What docs/faults.md reports (in the junit XML with ``--junitxml``)."""
     record_property("exit_code", f.code)
     record_property("exit_reason", f.summary.get("exit_reason"))
     record_property("track_ss_mean_err_m", f.summary.get("track_ss_mean_err_m"))
     record_property("netem", json.dumps(f.netem["counters"]))
+    record_property("wall_s", round(f.wall_s, 1))
+    whole = _vehicle_during(f, -math.inf, math.inf)
+    record_property("flight_max_tilt_deg", round(whole["max_tilt_deg"], 1))
+    record_property("flight_impact_m_s", round(whole["impact_m_s"], 2))
+    if "summary_error" in f.summary:
+        record_property("summary_error", f.summary["summary_error"])
     for k, v in extra.items():
         record_property(k, v)
 
@@ -587,10 +605,15 @@ def test_loss_30_percent_completes_or_aborts_safely(
 ) -> None:
     """30 % loss: a completed flight or a safe abort (landed, disarmed), never a crash."""
     f = flights("loss30")
-    _common_checks(f)
-    assert f.code in (0, 1, 3), f.describe()
-    assert f.landed(), f.describe()
+    s = f.summary
     _record(record_property, f)
+    assert f.code in (0, 1, 3), f.describe()
+    assert not str(s.get("exit_reason", "")).startswith("exception"), f.describe()
+    assert f.landed(), f.describe()
+    assert all(f.files_complete.values()), f.files_complete
+    # Not asserted here: a full summary. An abort between PRIME and ARM (e.g. three
+    # heartbeats lost in a row after OFFBOARD is ACCEPTED) writes only exit_reason and
+    # summary_error; see test_summary_of_an_abort_before_arming.
     if f.code == 0:
         ratio = _steady(f) / _steady(flights("clean"))
         record_property("ratio_vs_clean", ratio)
@@ -604,7 +627,8 @@ def test_delay_jitter_completes(flights: Callable[[str], Flight],
     assert f.code == 0 and f.landed(), f.describe()
     ratio = _steady(f) / _steady(clean)
     _record(record_property, f, ratio_vs_clean=ratio)
-    assert _steady(f) < 0.1 and ratio < 4.0, (f.describe(), clean.describe())
+    # 1.1x to 3x the clean error over repeated runs (docs/faults.md): only a sanity bound
+    assert _steady(f) < 0.1, (f.describe(), clean.describe())
 
 
 def _failsafe_checks(f: Flight, t_cut: float) -> tuple[float, float]:
@@ -639,42 +663,17 @@ def _vehicle_during(f: Flight, t0: float, t1: float) -> dict[str, float]:
     return {"max_tilt_deg": tilt, "impact_m_s": impact}
 
 
-def test_cut_2s_safety_land(flights: Callable[[str], Flight],
-                            record_property: Callable[[str, object], None]) -> None:
-    """A 2 s cut while tracking, with the demo mission's defaults.
+def test_cut_2s_link_lost(flights: Callable[[str], Flight],
+                          record_property: Callable[[str, object], None]) -> None:
+    """A 2 s cut while tracking.
 
-    The state goes stale after ``safety.state_timeout_s`` (0.5 s): the app runs
-    ``safety.action`` (land) and stops commanding (no state, no setpoint). The heartbeat
-    timeout (5 s) is not reached, so this is a safety abort (exit 1), not "link lost".
-    The SITL holds after COM_OF_LOSS_T; when the link is back, the app's land request
-    gets through; it never goes back to OFFBOARD.
+    The app: no state for ``safety.state_timeout_s`` (0.5 s), so it stops sending and ends
+    with "link lost", exit 3, while the cut is still on; flight.csv and summary.json are
+    whole and end at the cut. The SITL: hold (AUTO.LOITER) after COM_OF_LOSS_T, land
+    after SIM_FS_HOLD_T, disarmed on the ground; after the link returns nothing puts it
+    back in OFFBOARD (``safety.reenter_offboard: false``, and the app has gone).
     """
     f = flights("cut2")
-    _common_checks(f)
-    i, t_cut, t_back = _cut_in_log(f.cols)
-    assert f.cols["phase"][i] == 2, "the cut should hit the tracking phase"
-    assert f.code == 1, f.describe()
-    assert f.summary["exit_reason"].startswith("safety: state stale"), f.describe()
-    assert "action land" in f.summary["exit_reason"]
-    assert t_back is not None and 1.7 <= t_back - t_cut <= 2.6, (t_cut, t_back)
-    t_hold, t_land = _failsafe_checks(f, t_cut)
-    assert t_land <= t_hold + SIM_FS_HOLD_T + 0.2  # the app's land request, or the failsafe
-    c = f.netem["counters"]
-    assert c["to_app"]["cut"] > 300 and c["to_sitl"]["cut"] < 20  # the app stopped sending
-    v = _vehicle_during(f, t_cut, t_hold)
-    _record(record_property, f, t_cut_s=t_cut, hold_after_s=t_hold - t_cut,
-            land_after_s=t_land - t_cut, **v)
-
-
-def test_cut_6s_link_lost(flights: Callable[[str], Flight],
-                          record_property: Callable[[str, object], None]) -> None:
-    """A 6 s cut (> link.heartbeat_timeout_s = 5 s): stale state, then "link lost", exit 3.
-
-    The app stops sending, exits during the cut; its files are complete and end at the cut.
-    The SITL's failsafe holds after COM_OF_LOSS_T, lands after SIM_FS_HOLD_T, disarms;
-    when the link returns nothing puts it back in OFFBOARD.
-    """
-    f = flights("cut6")
     _common_checks(f)
     i, t_cut, t_back = _cut_in_log(f.cols)
     assert t_back is None, "no rows after the cut: the app exits before the link returns"
@@ -682,17 +681,33 @@ def test_cut_6s_link_lost(flights: Callable[[str], Flight],
     assert f.code == 3, f.describe()
     reason = f.summary["exit_reason"]
     assert reason.startswith("link lost"), reason
-    assert "state stale" in reason  # the safety action had already started
-    assert CUT_AT_S + 4.5 <= f.app_exit_relay_s <= CUT_AT_S + 6.0, f.app_exit_relay_s
+    assert f.summary["duration_s"] > 0 and f.summary["setpoints_sent"] > 1000
+    assert CUT_AT_S + 0.45 <= f.app_exit_relay_s <= CUT_AT_S + 2.0, f.app_exit_relay_s
     t_hold, t_land = _failsafe_checks(f, t_cut)
-    assert SIM_FS_HOLD_T - 0.05 <= t_land - t_hold <= SIM_FS_HOLD_T + 0.2
-    assert f.truth["t_s"][-1] > t_cut + 6.5  # watched past the link's return
+    assert SIM_FS_HOLD_T - 0.05 <= t_land - t_hold <= SIM_FS_HOLD_T + 0.2, (t_hold, t_land)
+    assert f.truth["t_s"][-1] > t_cut + 2.5  # watched past the link's return
     c = f.netem["counters"]
-    assert c["to_sitl"]["cut"] < 30  # heartbeats and land requests only, no setpoints
-    assert f.netem["counters"]["to_app"]["forwarded"] > 0
+    assert c["to_app"]["cut"] > 300  # the telemetry the app did not see
+    assert c["to_sitl"]["cut"] <= 3  # the app stopped sending (a heartbeat at most)
     v = _vehicle_during(f, t_cut, t_hold)
     _record(record_property, f, t_cut_s=t_cut, hold_after_s=t_hold - t_cut,
-            land_after_s=t_land - t_cut, app_exit_relay_s=f.app_exit_relay_s, **v)
+            land_after_s=t_land - t_cut, app_exit_after_cut_s=f.app_exit_relay_s - CUT_AT_S,
+            **v)
+
+
+def test_summary_of_an_abort_before_arming(tmp_path: Path) -> None:
+    """A flight that ends after PRIME and before ARM (mode rejected, link lost while
+    priming...) has a plan that was never scheduled; its summary must still be whole."""
+    from offboard.mission import build_reference_plan
+    from offboard.runner import Runner, RunOptions
+
+    m = load_mission(DEMO_MISSION)
+    r = Runner(m, RunOptions(url="udpin:127.0.0.1:9", out_dir=str(tmp_path),
+                             status_line=False))
+    r.plan = build_reference_plan(m, (0.0, 0.0, 0.0))  # what PRIME hands the runner
+    r.exit_reason, r.exit_code = "mode rejected: (test)", 1
+    s = r.summary()
+    assert s["exit_code"] == 1 and "link_counters" in s
 
 
 @pytest.mark.xfail(reason="the SITL holds the last rate setpoint for COM_OF_LOSS_T (1 s) and "

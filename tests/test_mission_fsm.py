@@ -586,11 +586,13 @@ def test_interrupt_while_waiting_for_heartbeat(tmp_path: Path, ok_report: Any) -
 
 @pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
 def test_link_lost_in_flight(tmp_path: Path, ok_report: Any, dialect: str) -> None:
-    m = make_mission(tmp_path, {"link": {"heartbeat_timeout_s": 1.0}})
+    m = make_mission(tmp_path, {"link": {"heartbeat_timeout_s": 1.0},
+                                "safety": {"state_timeout_s": 2.0}})
     f = Flight(m, ok_report, dialect)
     f.until_phase(Phase.TRACK)
     t_lost = f.now
-    f.heartbeats = False
+    f.heartbeats = False  # the link goes silent: no heartbeat, no state
+    f.state = False
     st = f.run(max_s=3)
     assert st.exit_code == 3 and st.outcome is Outcome.LINK_LOST
     assert "link lost" in st.exit_reason and m.link.url in st.exit_reason
@@ -602,11 +604,25 @@ def test_link_lost_in_flight(tmp_path: Path, ok_report: Any, dialect: str) -> No
 
 
 def test_link_lost_on_the_ground_sends_nothing(tmp_path: Path, ok_report: Any) -> None:
-    f = Flight(make_mission(tmp_path, {"link": {"heartbeat_timeout_s": 1.0}}), ok_report)
+    f = Flight(make_mission(tmp_path, {"link": {"heartbeat_timeout_s": 1.0},
+                                       "safety": {"state_timeout_s": 2.0}}), ok_report)
     f.until_phase(Phase.PRIME)
     f.heartbeats = False
+    f.state = False
     st = f.run(max_s=3)
     assert st.exit_code == 3 and st.actions == ()
+
+
+def test_states_keep_the_link_alive_without_heartbeats(tmp_path: Path, ok_report: Any) -> None:
+    """A few lost heartbeats (a lossy link) do not end a flight whose states still arrive."""
+    f = Flight(make_mission(tmp_path, {"link": {"heartbeat_timeout_s": 1.0}}), ok_report)
+    f.until_phase(Phase.TRACK)
+    f.heartbeats = False
+    t_end = f.now + 1.5
+    while f.now < t_end:
+        st = f.tick()
+        assert not st.done, st.exit_reason
+    assert st.phase is Phase.TRACK
 
 
 # --------------------------------------------------------------------------- offboard lost
