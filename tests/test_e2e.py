@@ -81,6 +81,17 @@ def test_cargo_in_rate_output(cargo_flight: tuple[dict, Path]) -> None:
     assert s["max_thrust_n"] <= s["thrust_bound_rigorous_n"]
 
 
+def test_rate_command_does_not_chatter(cargo_flight: tuple[dict, Path]) -> None:
+    """Near its stability limit the rate loop does not diverge but chatters at the clip; a
+    stuck setpoint then flips the vehicle during a link cut. The demo must be clear of it."""
+    _, out = cargo_flight
+    c = read_csv(out / "flight.csv")
+    w = [(x, y) for x, y, ph in zip(c["wx_cmd_rad_s"], c["wy_cmd_rad_s"], c["phase"]) if ph == 2]
+    steps = [abs(a[0] - b[0]) + abs(a[1] - b[1]) for a, b in zip(w, w[1:])]
+    assert sum(steps) / len(steps) < 0.05, sum(steps) / len(steps)
+    assert max(max(abs(a), abs(b)) for a, b in w) < 1.0
+
+
 def test_logs_and_plots(cargo_flight: tuple[dict, Path]) -> None:
     """flight.csv, summary.json, a tlog that pymavlink reads, and the plots."""
     from pymavlink import mavutil
