@@ -11,7 +11,8 @@ b. Rate output at 250 Hz through the emulated autopilot's rate loop with a 20 ms
    rate-loop gains x ``tau_ff`` x clip x ``delta`` on case i (b1), then steady error on case i
    and the cargo criterion, with and without ``bias_compensation`` (b2).
 c. The recommended default set: full 60 s flights of case i, case ii and cargo at 250 Hz, and
-   its robustness (motor lag, ``m_hat(0)``, controller rate, ablations, its own ``delta_min``).
+   its robustness (motor lag, ``m_hat(0)``, controller rate, ablations), and the ``delta_min``
+   of a few rate-loop candidates.
 
 Verdicts (both are reported):
 
@@ -19,13 +20,14 @@ Verdicts (both are reported):
 * ``clean``: loose, and no oscillation the position error cannot see. Rate output: the rate
   command changes by less than 0.01 rad/s RMS from tick to tick over the last 10 s and never
   sits on its clip there. Torque output: body rates stay below 20 rad/s over the whole flight.
-  A rate command clipped at 2 rad/s can hide a bang-bang limit cycle (body rates of +-2 rad/s
-  at tens of Hz) behind a centimetre-level position error; ``loose`` calls that stable.
+  A rate command clipped at 2 rad/s can hide a bang-bang limit cycle (rate command on the
+  clip, 7-12 Hz) behind a centimetre-level position error; ``loose`` calls that stable.
 
 Cargo criterion (the demo's): clean, max error < 0.1 m in [20, 40) s and in [40, 60] s, and
 ``|m_hat(60 s) / m_true - 1| < 5 %``.
 
-Wall time on the 2-core machine: about 6-10 min in full mode, about 1-2 min with ``--quick``.
+Wall time on the 2-core machine: about 10 min in full mode (593 s measured, idle machine), about
+2 min with ``--quick`` (100-137 s).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ CHATTER_MAX = 0.01      # rad/s RMS tick-to-tick change of the rate command
 TUMBLE_RATE = 20.0      # rad/s; torque-output flights above it tumbled
 CARGO_ERR_MAX = 0.1     # m, after each mass step
 CARGO_MHAT_REL = 0.05
+LATE_CHECK_CHATTER = 0.2  # b1 cells below it are flown again for 60 s
 
 # The recommended default for the demo (section c), chosen from sections b and c.
 RECOMMENDED = {"kp": 40.0, "ki": 100.0, "kd": 0.7, "tau_ff": 0.04, "clip": 2.0, "delta": 0.2,
@@ -265,14 +268,17 @@ def table(head: list[str], rows: list[list[Any]]) -> str:
 
 
 def cell(r: dict[str, Any]) -> str:
-    """C err: clean (err = case-i steady max error); L chat: loose only (limit cycle, chatter
-    in rad/s); X: fails the loose verdict; . : not flown (below two failures)."""
+    """C err: clean (err = case-i steady max error); S chat: still ringing at 20 s but clean
+    in a 60 s flight; L chat: loose only (limit cycle, chatter in rad/s); X: fails the loose
+    verdict; . : not flown (below two failures)."""
     if r.get("skipped"):
         return "."
     if r["clean"]:
         return f"C {r['ss_max_err_m']:.3f}"
     if r["loose"]:
-        return f"L {r['chatter_rad_s']:.2f}"
+        late = r.get("late")
+        tag = "S" if late is not None and late["clean"] else "L"
+        return f"{tag} {r['chatter_rad_s']:.2f}"
     return "X"
 
 
@@ -354,11 +360,22 @@ def section_b(pool: Any, quick: bool, log: list[str]) -> dict[str, Any]:
                         duration_s=20.0)
                   for (kp, ki, kd) in gains for ff in ffs for cl in clips]
     scans = list(pool.imap(scan_task, [(s, deltas, 2) for s in rows_setup]))
+    # small chatter at 20 s may be a lightly damped transient rather than a limit cycle:
+    # fly those cells again for 60 s
+    slow = [(f"{i}|{j}", replace(Setup(**r["setup"]), duration_s=60.0))
+            for i, sc in enumerate(scans) for j, r in enumerate(sc)
+            if not r.get("skipped") and r["loose"] and not r["clean"]
+            and r["chatter_rad_s"] < LATE_CHECK_CHATTER]
+    for key, late in pool.imap(fly_task, slow):
+        i, j = (int(x) for x in key.split("|"))
+        scans[i][j]["late"] = late
     log.append("\n### b1. Rate output, 250 Hz, motor lag 20 ms, case i 20 s flights, no bias "
                "compensation\n")
     log.append("Cell: `C err` clean (err = steady max error, m); `L chat` passes the loose "
                "verdict but oscillates (chatter = RMS tick-to-tick change of the rate command, "
-               "rad/s); `X` fails; `.` not flown (two failures above it).\n")
+               "rad/s, over 10-20 s); `S chat` oscillates at 20 s but is clean when flown for "
+               f"60 s (cells with chatter < {LATE_CHECK_CHATTER:g} are re-flown); `X` fails; "
+               "`.` not flown (two failures above it).\n")
     trows, by_key = [], {}
     for s, sc in zip(rows_setup, scans):
         by_d = {r["setup"]["delta"]: r for r in sc}
@@ -385,7 +402,8 @@ def section_b(pool: Any, quick: bool, log: list[str]) -> dict[str, Any]:
         for cl in clips:
             srows.append([f"{kp:g}/{ki:g}/{kd:g}", "none" if cl is None else f"{cl:g}"]
                          + [fmt(smallest_clean((kp, ki, kd, ff, cl)), 2) for ff in ffs])
-    log.append("\nSmallest clean delta of the grid (every larger grid delta also clean; - none):\n")
+    log.append("\nSmallest clean delta of the grid (C cells only, i.e. settled within the 20 s "
+               "flight; every larger grid delta also C; - none):\n")
     log.append(table(["kp/ki/kd", "clip"] + [f"tau_ff {ff:g}" for ff in ffs], srows))
 
     # b2: steady error and cargo for a representative subset, clip 2 rad/s
@@ -526,7 +544,7 @@ def section_c(pool: Any, quick: bool, log: list[str]) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="small grids (about 1-2 min)")
+    ap.add_argument("--quick", action="store_true", help="small grids (about 2-3 min)")
     ap.add_argument("--json", action="store_true", help="print one JSON object, no tables")
     ap.add_argument("--out", type=Path, help="also write the JSON results to this file")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")

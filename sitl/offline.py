@@ -55,7 +55,8 @@ def simulate(mission: Mission, plant_cfg: PlantConfig, *, duration_s: float | No
         ref = traj.update(st.t_s)
         cmd, status = ctrl.step(st, ref, dt_c)
         thrust = cmd.thrust_n
-        if not math.isfinite(thrust) or abs(status.z1[0]) + abs(status.z1[1]) > 1e4:
+        z = status.z1
+        if not math.isfinite(thrust) or z[0] * z[0] + z[1] * z[1] + z[2] * z[2] > 1e4:
             add_row(rec, st, ref.pos_ned_m, cmd, status, plant.mass_kg)
             exit_reason = "diverged"
             break

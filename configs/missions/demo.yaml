@@ -28,12 +28,12 @@ controller:
   k3: 4.0
   zeta: 0.5
   sigma_max: 1.5
-  delta: 0.27              # rate output through a PI rate loop + 20 ms lag (docs/rate-output.md)
+  delta: 0.2               # rate output through the rate loop + 20 ms lag (docs/rate-output.md)
   g_m_s2: 9.8
-  bias_compensation: true  # cancels the predictable hover offset (0.21 m at delta 0.27)
+  bias_compensation: true  # cancels the predictable hover offset (0.155 m at delta 0.2)
   rate_output:
     clip_rad_s: 2.0        # per-axis clip: tames the transients of rate output
-    tau_ff_s: 0.02         # derivative feed-forward ~ the rate loop's time constant
+    tau_ff_s: 0.04         # derivative feed-forward ~ the rate loop's time constant
   adaptation:
     gamma1: 0.8
     gamma2: 0.01

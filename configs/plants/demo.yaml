@@ -19,10 +19,10 @@ autopilot:
   hover_mass_kg: 0.2         # what the autopilot's own hold / land modes believe
 initial:
   pos_ned_m: [0.0, 0.0, 0.0]
-rate_loop:
-  kp: [60.0, 60.0, 30.0]
+rate_loop:                   # a better-damped PID than the default (docs/rate-output.md)
+  kp: [40.0, 40.0, 30.0]
   ki: [100.0, 100.0, 30.0]
-  kd: [0.0, 0.0, 0.0]
+  kd: [0.7, 0.7, 0.0]
   int_lim: [10.0, 10.0, 5.0]
 events:
   - {t_s: 30.0, mass_kg: 0.25}
