@@ -147,7 +147,7 @@ def test_ctrl_c_lands(tmp_path: Path) -> None:
     app, sitl = free_udp_port(), free_udp_port()
     child = start_sitl(str(PLANTS / "demo.yaml"), app, sitl, lockstep=False,
                        truth=tmp_path / "truth.csv", autopilot="px4", duration_s=120.0,
-                       extra=[])
+                       extra=["--speed", "2"])  # real time, twice as fast: the app keeps up
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         run = subprocess.Popen(

@@ -52,7 +52,7 @@ def test_signal_writes_summary(tmp_path: Path, sig: signal.Signals) -> None:
     """SIGTERM mid-flight: land, then exit 130 with a complete summary (SIGINT: test_e2e)."""
     app, sitl = free_udp_port(), free_udp_port()
     child = start_sitl(str(PLANT), app, sitl, lockstep=False, truth=tmp_path / "truth.csv",
-                       autopilot="px4", duration_s=120.0)
+                       autopilot="px4", duration_s=120.0, extra=["--speed", "2"])
     run = _start_app(app, tmp_path)
     try:
         _wait_tracking(tmp_path)

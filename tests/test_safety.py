@@ -48,7 +48,8 @@ def test_geofence_trips(tmp_path: Path, action: str) -> None:
     """The path stays inside a 3.2 m cylinder (pre-flight passes); a gust pushes it out."""
     fence = GeofenceConfig(kind="cylinder", center_ne_m=(0.0, 0.0), radius_m=3.2,
                            min_z_m=-5.0, max_z_m=1.0)
-    code, s, truth = _fly(tmp_path, _gusty_plant(tmp_path), geofence=fence, action=action)
+    code, s, truth = _fly(tmp_path, _gusty_plant(tmp_path), geofence=fence, action=action,
+                          max_tilt_deg=80.0)  # the fence, not the tilt limit, must trip
     assert code == 1
     assert s["exit_reason"].startswith("safety") and "geofence" in s["exit_reason"]
     trips = s["safety_trips"]

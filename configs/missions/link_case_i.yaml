@@ -1,8 +1,8 @@
 # The paper's Sec. V, speed set i: (wx, wy) = (0.3, 0.2) rad/s.
 # Gains and bounds are the paper's; delta = 0.05 is our choice (the paper does not state it).
 name: link_case_i
-description: Sec. V case i over MAVLink (torque output at 1 kHz), 30 s of tracking
-duration_s: 30
+description: Sec. V case i over MAVLink (torque output at 1 kHz), 20 s of tracking
+duration_s: 20
 controller:
   output: torque
   rate_hz: 1000
