@@ -60,14 +60,17 @@ Every failure passes through RESTORE when a parameter was changed and the link i
 up, and ends in FAILED with an :class:`Outcome`.
 
 REQUEST_STREAMS asks for ``FsmOptions.state_msg_ids`` (default ODOMETRY) at the
-controller's rate and EXTENDED_SYS_STATE at 10 Hz.
+controller's rate and EXTENDED_SYS_STATE at 10 Hz, and, with ``link.quiet_streams``,
+switches off the streams the app does not read.
 
 Abnormal ends (``Step.outcome``; exit codes 0 ok, 1 failure, 2 refused/config,
 3 link, 130 interrupted): ``interrupt_requested`` in the air hands over to the
 autopilot's land mode and still ends with 130 once disarmed (before takeoff it just
-stops); no heartbeat for ``link.heartbeat_timeout_s`` ends at once with 3 (one
-best-effort land request if armed); a ``safety_violation`` or a state older than
-``safety.state_timeout_s`` in the air runs ``safety.action`` (hold / land / stop =
+stops); nothing from the autopilot (no heartbeat, no state) for
+``link.heartbeat_timeout_s`` ends at once with 3 (one best-effort land request if armed);
+a state older than ``safety.state_timeout_s`` while streaming stops the setpoints at
+once and ends with 3 "link lost" (the autopilot's own offboard-loss failsafe takes the
+vehicle); a ``safety_violation`` in the air runs ``safety.action`` (hold / land / stop =
 force disarm); the autopilot leaving offboard on its own stops the stream at once
 and ends ("offboard lost") unless ``safety.reenter_offboard`` (never into a land /
 RTL failsafe, at most ``max_reentries``).

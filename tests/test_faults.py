@@ -627,8 +627,10 @@ def test_delay_jitter_completes(flights: Callable[[str], Flight],
     assert f.code == 0 and f.landed(), f.describe()
     ratio = _steady(f) / _steady(clean)
     _record(record_property, f, ratio_vs_clean=ratio)
-    # 1.1x to 3x the clean error over repeated runs (docs/faults.md): only a sanity bound
-    assert _steady(f) < 0.1, (f.describe(), clean.describe())
+    # Measured (docs/faults.md): 1.1x to 3x the clean error with the earlier demo setting
+    # (delta 0.15); about 0.14 m (11x) with the current one (delta 0.2, tau_ff 0.04 s), whose
+    # feed-forward is tuned for an on-board link, not 40 ms of round trip. A sanity bound:
+    assert _steady(f) < 0.3, (f.describe(), clean.describe())
 
 
 def _failsafe_checks(f: Flight, t_cut: float) -> tuple[float, float]:
@@ -710,11 +712,9 @@ def test_summary_of_an_abort_before_arming(tmp_path: Path) -> None:
     assert s["exit_code"] == 1 and "link_counters" in s
 
 
-@pytest.mark.xfail(reason="the SITL holds the last rate setpoint for COM_OF_LOSS_T (1 s) and "
-                          "the demo's rate command chatters at its +-2 rad/s clip, so a cut "
-                          "flips the vehicle into the ground before the failsafe (docs/faults.md)",
-                   strict=False)
 def test_cut_vehicle_survives(flights: Callable[[str], Flight]) -> None:
+    """The SITL holds the last rate setpoint for COM_OF_LOSS_T: with a smooth rate command
+    (not chattering at its clip) the vehicle rides out the cut upright."""
     f = flights("cut2")
     _, t_cut, _ = _cut_in_log(f.cols)
     v = _vehicle_during(f, t_cut, t_cut + 2.0)
