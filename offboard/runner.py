@@ -386,7 +386,6 @@ class Runner:
     def _finish(self) -> None:
         if self._status_tty and self.opts.status_line:
             sys.stderr.write("\n")
-        m = self.mission
         try:
             summary = self.summary()
         except Exception as exc:
@@ -396,7 +395,6 @@ class Runner:
             self.csv.close()
         if self.link is not None:
             self.link.close()
-        _ = m
 
     def summary(self) -> dict[str, Any]:
         """The flight summary plus link statistics."""

@@ -138,7 +138,6 @@ def test_kill_9_loses_at_most_100_ms(tmp_path: Path) -> None:
 
 
 def test_plot_reads_a_truncated_log(tmp_path: Path) -> None:
-    src = ROOT / "tests" / "data"
     rows = ["t_s,x_m,y_m,z_m,xd_m,yd_m,zd_m,err_m,thrust_n,m_hat_kg,m_true_kg"]
     for i in range(50):
         t = 0.01 * i
@@ -149,4 +148,3 @@ def test_plot_reads_a_truncated_log(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert len(read_csv(tmp_path / "flight.csv")["t_s"]) == 50
-    _ = src
