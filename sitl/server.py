@@ -75,7 +75,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.geometry import rot_to_euler, rot_to_quat
-from offboard.link.connection import guard_stream_timestamps
+from offboard.link.connection import guard_stream_timestamps, reset_parser
 from offboard.log import CsvLogWriter
 from sitl.autopilot import (
     ACCEPTED,
@@ -285,7 +285,7 @@ class SitlServer:
                     # A datagram holds whole frames: a partial one left over (truncated, or
                     # a length byte that lies) must not swallow the next datagram.
                     self.counters["rx_bad_frame"] += 1
-                    _reset_parser(mav)
+                    reset_parser(mav)
                 for m in msgs or ():
                     self._dispatch(m, c)
 
@@ -760,14 +760,6 @@ def encode_odometry(seq: int, t_us: int, pos: Any, q: Any, vel_body: Any, omega:
                              mavlink.MAVLINK_MSG_ID_ODOMETRY & 0xFFFF,
                              mavlink.MAVLINK_MSG_ID_ODOMETRY >> 16) + payload[:plen]
     return frame + _CRC.pack(_crc16(frame[1:] + _ODO_CRC_EXTRA, 0xFFFF))
-
-
-def _reset_parser(mav: Any) -> None:
-    """Drop a pymavlink parser's buffered partial frame."""
-    mav.buf = bytearray()
-    mav.buf_index = 0
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-    mav.have_prefix_error = False
 
 
 def _is_loopback(host: str) -> bool:
