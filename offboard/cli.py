@@ -1,4 +1,8 @@
-"""``offboard`` command line: simulate, repro (and the flight commands as they land)."""
+"""``offboard``: fly the adaptive saturated backstepping controller over MAVLink.
+
+demo (the main job), run, check, plot, sitl (the bundled autopilot), simulate and repro
+(offline), netem (fault injection).
+"""
 
 from __future__ import annotations
 

@@ -60,3 +60,34 @@ def test_odometry_body_velocity_rotated_to_ned() -> None:
     stt = odometry_to_state(decode_odometry(buf))
     assert stt is not None and stt.t_s == 2.0
     assert abs(stt.vel_ned_m_s[0]) < 1e-6 and abs(stt.vel_ned_m_s[1] - 1.0) < 1e-6
+
+
+def test_serial_url_reads_and_writes_over_a_pty() -> None:
+    """A flight controller on a UART: the Link opens DEVICE,BAUD (pyserial) and speaks."""
+    import pty
+    import time
+
+    from offboard.link.connection import Link
+
+    master, slave = pty.openpty()
+    dev = os.ttyname(slave)
+    link = Link(f"{dev},921600", 1, 191)
+    try:
+        enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        os.write(master, enc.heartbeat_encode(2, 12, 1, 0, 3).pack(enc))
+        got: list = []
+        deadline = time.monotonic() + 5.0
+        while not got and time.monotonic() < deadline:
+            got = [m for m in link.poll(0.05) if m.get_type() == "HEARTBEAT"]
+        assert got and got[0].autopilot == 12
+        link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
+        dec = mavlink.MAVLink(None)
+        msgs: list = []
+        deadline = time.monotonic() + 5.0
+        while not msgs and time.monotonic() < deadline:
+            msgs = dec.parse_buffer(os.read(master, 4096)) or []
+        assert msgs and msgs[0].get_type() == "HEARTBEAT" and msgs[0].get_srcComponent() == 191
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
