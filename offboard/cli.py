@@ -103,13 +103,14 @@ def _configs_dir() -> Path:
 def cmd_sitl(a: argparse.Namespace) -> int:
     """The bundled SITL: an emulated PX4 / ArduPilot on MAVLink around the plant."""
     _need_sitl()
+    from offboard.link.connection import is_loopback
     from sitl.dynamics import Plant
     from sitl.plantconfig import autopilot_config, load_plant
     from sitl.server import Noise, ServerOptions, SitlServer, serve
 
     for what, url in (("--connect", a.connect), ("--gcs", a.gcs), ("--bind", a.bind)):
         host = _url_host(url)
-        if host is not None and not _is_loopback(host) and not a.allow_remote:
+        if host is not None and not is_loopback(host) and not a.allow_remote:
             print(f"error: {what} {url}: {host} is not a loopback address; the SITL binds "
                   f"loopback unless told otherwise (--allow-remote)", file=sys.stderr)
             return EXIT_CONFIG
@@ -156,17 +157,6 @@ def _url_host(url: str | None) -> str | None:
     if len(parts) == 2 and parts[1].isdigit():
         return parts[0]
     return None
-
-
-def _is_loopback(host: str) -> bool:
-    import ipaddress
-
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def _read_key(path: str) -> bytes:

@@ -53,7 +53,6 @@ a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
 
 from __future__ import annotations
 
-import ipaddress
 import math
 import os
 import random
@@ -75,7 +74,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.geometry import rot_to_euler, rot_to_quat
-from offboard.link.connection import guard_stream_timestamps, reset_parser
+from offboard.link.connection import guard_stream_timestamps, is_loopback, reset_parser
 from offboard.log import CsvLogWriter
 from sitl.autopilot import (
     ACCEPTED,
@@ -204,7 +203,7 @@ class SitlServer:
         if bind and url.startswith("udpout:"):
             host, port = bind.rsplit(":", 1)
             conn.port.bind((host, int(port)))
-        elif url.startswith("udpout:") and _is_loopback(conn.destination_addr[0]):
+        elif url.startswith("udpout:") and is_loopback(conn.destination_addr[0]):
             # unbound, the kernel would bind 0.0.0.0 at the first send: reachable from
             # every interface, and every datagram read is obeyed
             conn.port.bind(("127.0.0.1", 0))
@@ -760,13 +759,6 @@ def encode_odometry(seq: int, t_us: int, pos: Any, q: Any, vel_body: Any, omega:
                              mavlink.MAVLINK_MSG_ID_ODOMETRY & 0xFFFF,
                              mavlink.MAVLINK_MSG_ID_ODOMETRY >> 16) + payload[:plen]
     return frame + _CRC.pack(_crc16(frame[1:] + _ODO_CRC_EXTRA, 0xFFFF))
-
-
-def _is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
-    except (OSError, ValueError):
-        return False
 
 
 def _param_id(raw: Any) -> str:

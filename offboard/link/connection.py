@@ -52,11 +52,10 @@ class Link:
             raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
-        if isinstance(self.conn, mavutil.mavudp) and not self.conn.udp_server:
-            host = self.conn.destination_addr[0]
-            if host.startswith("127.") or host == "localhost":
-                with contextlib.suppress(OSError):  # a udpout to loopback listens on loopback
-                    self.conn.port.bind(("127.0.0.1", 0))
+        if (isinstance(self.conn, mavutil.mavudp) and not self.conn.udp_server
+                and is_loopback(self.conn.destination_addr[0])):
+            with contextlib.suppress(OSError):  # a udpout to loopback listens on loopback
+                self.conn.port.bind(("127.0.0.1", 0))
         self.mav = self.conn.mav
         self.mav.robust_parsing = True
         self.sysid = sysid
@@ -152,6 +151,17 @@ class Link:
             self._tlog = None
         with contextlib.suppress(OSError):
             self.conn.close()
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or a name) is on the loopback network."""
+    import ipaddress
+    import socket
+
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
 
 
 def _stamp() -> bytes:
