@@ -1,11 +1,14 @@
 """The companion over MAVLink against the SITL, two processes on loopback (run by hand).
 
-    python benchmarks/bench_link.py [--json] [--skip-realtime]
+    python benchmarks/bench_link.py [--json] [--skip-realtime] [--repeat N]
 
 * ``lockstep_realtime_factor``: the 60 s cargo mission (configs/missions/demo.yaml,
   rate output at 250 Hz) in lockstep: simulated seconds of the whole flight (prime,
-  takeoff, 60 s of tracking, descent, landing) per wall second, and the same for the
-  tracking phase alone.
+  takeoff, 60 s of tracking, descent, landing) per wall second, from the start of the
+  SITL process to the disarm; median (and all runs) of ``--repeat`` flights.
+  Both processes busy-poll between turns (``--busy-poll-ms``, on with two or more CPUs).
+* ``host_sum_range_1000_us``: ``sum(range(1000))`` in microseconds, to tell a slow host
+  from a slow commit (this machine's host has measured 12 to 24 us).
 * ``realtime_*``: the same mission in real time, 30 s of tracking at 250 Hz: tick
   latency (state received -> setpoint sent) p50 / p99 / max and missed ticks.
 """
@@ -17,6 +20,7 @@ import json
 import sys
 import tempfile
 import time
+import timeit
 from dataclasses import replace
 from pathlib import Path
 
@@ -46,19 +50,32 @@ def fly(duration_s: float, lockstep: bool) -> tuple[dict, float]:
     return json.loads((out / "summary.json").read_text()), wall
 
 
+def host_reference_us() -> float:
+    """``sum(range(1000))`` in microseconds (best of 5): how fast this host is right now."""
+    return round(min(timeit.repeat("sum(range(1000))", number=10000, repeat=5)) / 10000 * 1e6,
+                 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="lockstep flights (default 3)")
     a = ap.parse_args()
-    s, wall = fly(60.0, lockstep=True)
-    sim_total = s["duration_s"]
-    out = {
-        "lockstep_sim_s": sim_total,
-        "lockstep_wall_s": round(wall, 2),
-        "lockstep_realtime_factor": round(sim_total / wall, 2),
-        "lockstep_exit_reason": s["exit_reason"],
-    }
+    out: dict = {"host_sum_range_1000_us": host_reference_us()}
+    runs = []
+    for _ in range(max(1, a.repeat)):
+        s, wall = fly(60.0, lockstep=True)
+        runs.append((s["duration_s"] / wall, s["duration_s"], wall, s["exit_reason"]))
+    runs.sort()
+    med = runs[len(runs) // 2]
+    out.update({
+        "lockstep_sim_s": med[1],
+        "lockstep_wall_s": round(med[2], 2),
+        "lockstep_realtime_factor": round(med[0], 2),
+        "lockstep_realtime_factor_runs": [round(r[0], 2) for r in runs],
+        "lockstep_exit_reason": med[3],
+    })
     if not a.skip_realtime:
         r, _ = fly(30.0, lockstep=False)
         out.update({

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -129,6 +130,7 @@ def cmd_sitl(a: argparse.Namespace) -> int:
         noise=Noise(nz["seed"], nz["pos_m"], nz["vel_m_s"], nz["att_rad"], nz["rate_rad_s"]),
         signing_key=_read_key(a.signing_key_file) if a.signing_key_file else None,
         quiet=a.quiet,
+        busy_poll_s=None if a.busy_poll_ms is None else a.busy_poll_ms / 1000.0,
     )
     params = plant_cfg.params
     if not params.ground:
@@ -145,6 +147,17 @@ def cmd_sitl(a: argparse.Namespace) -> int:
         return EXIT_CONFIG
     serve(server)
     return EXIT_OK
+
+
+def _nonneg_ms(text: str) -> float:
+    """argparse type: a finite number of milliseconds, 0 or more."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 1000.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed 0 to 1000 ms")
+    return v
 
 
 def _url_host(url: str | None) -> str | None:
@@ -216,7 +229,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     mission = load_mission(a.mission)
     key = _read_key(a.signing_key_file) if a.signing_key_file else None
     opts = RunOptions(url=a.connect, out_dir=a.out, lockstep=a.lockstep,
-                      status_line=not a.quiet, signing_key=key)
+                      status_line=not a.quiet, signing_key=key,
+                      busy_poll_s=None if a.busy_poll_ms is None else a.busy_poll_ms / 1000.0)
     code = Runner(mission, opts).run()
     if a.plot and (Path(a.out) / "flight.csv").exists():
         from offboard.flightplots import write_plots
@@ -276,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     tm.add_argument("--speed", type=float, default=1.0, help="real-time factor (default 1)")
     q.add_argument("--lockstep-timeout", type=float, default=0.5,
                    help="wall seconds to wait for an answer in lockstep (default 0.5)")
+    q.add_argument("--busy-poll-ms", type=_nonneg_ms, default=None, metavar="MS",
+                   help="lockstep: spin this long for the answer before blocking "
+                        "(default 2 on two or more CPUs, else 0)")
     q.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
                    help="dialect (default: the plant's autopilot.dialect)")
     q.add_argument("--log", default=None, help="truth log CSV (true state and mass)")
@@ -299,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", default="out/run", help="output directory (default out/run)")
     u.add_argument("--lockstep", action="store_true",
                    help="answer every state (for a SITL running --lockstep)")
+    u.add_argument("--busy-poll-ms", type=_nonneg_ms, default=None, metavar="MS",
+                   help="lockstep: spin this long for the next state before blocking "
+                        "(default 2 on two or more CPUs, else 0)")
     u.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
     u.add_argument("--plot", action="store_true", help="write the plots after the flight")
     u.add_argument("--quiet", action="store_true", help="no status line")

@@ -29,8 +29,8 @@ from typing import Any
 from offboard import mission as fsm
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController
-from offboard.link.connection import Link, LinkError, mavlink
-from offboard.link.messages import actuator_setpoint, odometry_to_state, rate_setpoint
+from offboard.link.connection import Link, LinkError, default_busy_poll_s, mavlink
+from offboard.link.messages import RATES_ONLY_MASK, actuator_setpoint, odometry_to_state
 from offboard.log import CsvLogWriter, write_json
 from offboard.preflight import PreflightReport
 from offboard.record import (
@@ -59,6 +59,7 @@ class RunOptions:
     signing_key: bytes | None = None
     max_wall_s: float | None = None
     log_every: int = 1
+    busy_poll_s: float | None = None  # lockstep only; None: default_busy_poll_s()
 
 
 @dataclass
@@ -164,6 +165,10 @@ class Runner:
     def _loop(self) -> None:
         assert self.link is not None
         link = self.link
+        spin_s = 0.0
+        if self.opts.lockstep:
+            spin_s = default_busy_poll_s() if self.opts.busy_poll_s is None \
+                else max(0.0, self.opts.busy_poll_s)
         while True:
             now = time.monotonic()
             if now - self._last_hb >= 1.0:
@@ -171,7 +176,13 @@ class Runner:
                 self._last_hb = now
             if self.opts.max_wall_s is not None and now - self._wall0 > self.opts.max_wall_s:
                 self.obs.interrupt_requested = True
-            msgs = link.poll(0.02)
+            msgs = link.poll(0.0) if spin_s else None
+            if spin_s and not msgs:  # lockstep: spin a little before blocking
+                until = time.perf_counter() + spin_s
+                while not msgs and time.perf_counter() < until:
+                    msgs = link.poll(0.0)
+            if not msgs:
+                msgs = link.poll(0.02)
             t_rx = time.perf_counter()
             ticked = False
             for m in msgs:
@@ -269,13 +280,15 @@ class Runner:
                 cmd = RateCommand(0.0, (0.0, 0.0, 0.0)) if m.controller.output == "rate" \
                     else TorqueCommand(0.0, (0.0, 0.0, 0.0))
         if isinstance(cmd, RateCommand):
-            msg, clipped, other_clipped = rate_setpoint(self.link.mav, cmd, self.curve,
-                                                        stamp_us // 1000, target)
+            u, clipped = self.curve.to_normalized(cmd.thrust_n)
+            other_clipped = False  # rates go as computed (the controller clips them itself)
+            self.link.send_attitude_target((stamp_us // 1000) & 0xFFFFFFFF, target,
+                                           RATES_ONLY_MASK, _Q_IGNORED, cmd.omega_frd_rad_s, u)
         else:
             tmax = m.vehicle.torque_max_nm or (1.0, 1.0, 1.0)
             msg, clipped, other_clipped = actuator_setpoint(self.link.mav, cmd, self.curve,
                                                             tmax, stamp_us, target)
-        self.link.send(msg)
+            self.link.send(msg)
         latency_ms = (time.perf_counter() - t_rx) * 1e3
         self.stats.setpoints_sent += 1
         if status is not None:
@@ -452,6 +465,7 @@ class Runner:
                 "m_hat_final_kg": mh[-1]}
 
 
+_Q_IGNORED = (1.0, 0.0, 0.0, 0.0)  # the attitude field of a rates-only SET_ATTITUDE_TARGET
 _PHASE_CODES = {"hold_start": 0, "takeoff": 1, "track": 2, "descend": 3, "idle": -1}
 
 

@@ -101,8 +101,11 @@ def rk4_step(
 ) -> State:
     """One classical RK4 step of (1)-(2) with inputs held, then re-orthonormalise R.
 
-    Unrolled on plain floats (the same arithmetic as :func:`derivative`); the
-    position needs no stage evaluation of its own since ``p' = v``.
+    Written out on plain floats, stage by stage (the same arithmetic as
+    :func:`derivative`: v' = -T/m R e3 + g e3 + b, R' = R S(w),
+    J w' = tau - w x J w); the position needs no stage evaluation of its own since
+    ``p' = v``. The third row of R is integrated too, then replaced by the
+    re-orthonormalisation (row 3 = row 1 x row 2).
     """
     (px, py, pz, vx, vy, vz, a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3) = s
     t1, t2, t3 = tau
@@ -112,44 +115,66 @@ def rk4_step(
     gz = g + bz
     i1, i2, i3 = 1.0 / j1, 1.0 / j2, 1.0 / j3
     e1, e2, e3 = j3 - j2, j1 - j3, j2 - j1
-
-    def f(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, c0: float,
-          c1: float, c2: float, w1: float, w2: float, w3: float) -> tuple[float, ...]:
-        return (
-            k * a2 + bx, k * b2 + by, k * c2 + gz,
-            a1 * w3 - a2 * w2, a2 * w1 - a0 * w3, a0 * w2 - a1 * w1,
-            b1 * w3 - b2 * w2, b2 * w1 - b0 * w3, b0 * w2 - b1 * w1,
-            c1 * w3 - c2 * w2, c2 * w1 - c0 * w3, c0 * w2 - c1 * w1,
-            (t1 - e1 * w2 * w3) * i1, (t2 - e2 * w1 * w3) * i2, (t3 - e3 * w1 * w2) * i3,
-        )
-
     h = 0.5 * dt
-    d1 = f(a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3)
-    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d1
-    vx2, vy2, vz2 = vx + h * va, vy + h * vb, vz + h * vc
-    d2 = f(a0 + h * q0, a1 + h * q1, a2 + h * q2, b0 + h * q3, b1 + h * q4, b2 + h * q5,
-           c0 + h * q6, c1 + h * q7, c2 + h * q8, w1 + h * o1, w2 + h * o2, w3 + h * o3)
-    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d2
-    vx3, vy3, vz3 = vx + h * va, vy + h * vb, vz + h * vc
-    d3 = f(a0 + h * q0, a1 + h * q1, a2 + h * q2, b0 + h * q3, b1 + h * q4, b2 + h * q5,
-           c0 + h * q6, c1 + h * q7, c2 + h * q8, w1 + h * o1, w2 + h * o2, w3 + h * o3)
-    (va, vb, vc, q0, q1, q2, q3, q4, q5, q6, q7, q8, o1, o2, o3) = d3
-    vx4, vy4, vz4 = vx + dt * va, vy + dt * vb, vz + dt * vc
-    d4 = f(a0 + dt * q0, a1 + dt * q1, a2 + dt * q2, b0 + dt * q3, b1 + dt * q4, b2 + dt * q5,
-           c0 + dt * q6, c1 + dt * q7, c2 + dt * q8, w1 + dt * o1, w2 + dt * o2, w3 + dt * o3)
+    # stage 1
+    ka_vx, ka_vy, ka_vz = k * a2 + bx, k * b2 + by, k * c2 + gz
+    A0, A1, A2 = a1 * w3 - a2 * w2, a2 * w1 - a0 * w3, a0 * w2 - a1 * w1
+    B0, B1, B2 = b1 * w3 - b2 * w2, b2 * w1 - b0 * w3, b0 * w2 - b1 * w1
+    C0, C1, C2 = c1 * w3 - c2 * w2, c2 * w1 - c0 * w3, c0 * w2 - c1 * w1
+    O1, O2, O3 = (t1 - e1 * w2 * w3) * i1, (t2 - e2 * w1 * w3) * i2, (t3 - e3 * w1 * w2) * i3
+    # stage 2 state
+    x0, x1, x2 = a0 + h * A0, a1 + h * A1, a2 + h * A2
+    y0, y1, y2 = b0 + h * B0, b1 + h * B1, b2 + h * B2
+    z0, z1, z2 = c0 + h * C0, c1 + h * C1, c2 + h * C2
+    u1, u2, u3 = w1 + h * O1, w2 + h * O2, w3 + h * O3
+    vx2, vy2, vz2 = vx + h * ka_vx, vy + h * ka_vy, vz + h * ka_vz
+    kb_vx, kb_vy, kb_vz = k * x2 + bx, k * y2 + by, k * z2 + gz
+    A0b, A1b, A2b = x1 * u3 - x2 * u2, x2 * u1 - x0 * u3, x0 * u2 - x1 * u1
+    B0b, B1b, B2b = y1 * u3 - y2 * u2, y2 * u1 - y0 * u3, y0 * u2 - y1 * u1
+    C0b, C1b, C2b = z1 * u3 - z2 * u2, z2 * u1 - z0 * u3, z0 * u2 - z1 * u1
+    O1b, O2b, O3b = (t1 - e1 * u2 * u3) * i1, (t2 - e2 * u1 * u3) * i2, (t3 - e3 * u1 * u2) * i3
+    # stage 3
+    x0, x1, x2 = a0 + h * A0b, a1 + h * A1b, a2 + h * A2b
+    y0, y1, y2 = b0 + h * B0b, b1 + h * B1b, b2 + h * B2b
+    z0, z1, z2 = c0 + h * C0b, c1 + h * C1b, c2 + h * C2b
+    u1, u2, u3 = w1 + h * O1b, w2 + h * O2b, w3 + h * O3b
+    vx3, vy3, vz3 = vx + h * kb_vx, vy + h * kb_vy, vz + h * kb_vz
+    kc_vx, kc_vy, kc_vz = k * x2 + bx, k * y2 + by, k * z2 + gz
+    A0c, A1c, A2c = x1 * u3 - x2 * u2, x2 * u1 - x0 * u3, x0 * u2 - x1 * u1
+    B0c, B1c, B2c = y1 * u3 - y2 * u2, y2 * u1 - y0 * u3, y0 * u2 - y1 * u1
+    C0c, C1c, C2c = z1 * u3 - z2 * u2, z2 * u1 - z0 * u3, z0 * u2 - z1 * u1
+    O1c, O2c, O3c = (t1 - e1 * u2 * u3) * i1, (t2 - e2 * u1 * u3) * i2, (t3 - e3 * u1 * u2) * i3
+    # stage 4
+    x0, x1, x2 = a0 + dt * A0c, a1 + dt * A1c, a2 + dt * A2c
+    y0, y1, y2 = b0 + dt * B0c, b1 + dt * B1c, b2 + dt * B2c
+    z0, z1, z2 = c0 + dt * C0c, c1 + dt * C1c, c2 + dt * C2c
+    u1, u2, u3 = w1 + dt * O1c, w2 + dt * O2c, w3 + dt * O3c
+    vx4, vy4, vz4 = vx + dt * kc_vx, vy + dt * kc_vy, vz + dt * kc_vz
+    kd_vx, kd_vy, kd_vz = k * x2 + bx, k * y2 + by, k * z2 + gz
+    A0d, A1d, A2d = x1 * u3 - x2 * u2, x2 * u1 - x0 * u3, x0 * u2 - x1 * u1
+    B0d, B1d, B2d = y1 * u3 - y2 * u2, y2 * u1 - y0 * u3, y0 * u2 - y1 * u1
+    # (row 3's stage-4 slope is not needed: row 3 is rebuilt by the re-orthonormalisation)
+    O1d, O2d, O3d = (t1 - e1 * u2 * u3) * i1, (t2 - e2 * u1 * u3) * i2, (t3 - e3 * u1 * u2) * i3
     c = dt / 6.0
-    rest = [x + c * (p1 + 2.0 * (p2 + p3) + p4) for x, p1, p2, p3, p4 in
-            zip((vx, vy, vz, a0, a1, a2, b0, b1, b2, c0, c1, c2, w1, w2, w3), d1, d2, d3, d4)]
-    rot = orthonormalize(rest[3:12])
+    rot = orthonormalize((
+        a0 + c * (A0 + 2.0 * (A0b + A0c) + A0d), a1 + c * (A1 + 2.0 * (A1b + A1c) + A1d),
+        a2 + c * (A2 + 2.0 * (A2b + A2c) + A2d), b0 + c * (B0 + 2.0 * (B0b + B0c) + B0d),
+        b1 + c * (B1 + 2.0 * (B1b + B1c) + B1d), b2 + c * (B2 + 2.0 * (B2b + B2c) + B2d)))
     return (
         px + c * (vx + 2.0 * (vx2 + vx3) + vx4),
         py + c * (vy + 2.0 * (vy2 + vy3) + vy4),
         pz + c * (vz + 2.0 * (vz2 + vz3) + vz4),
-        rest[0], rest[1], rest[2], *rot, rest[12], rest[13], rest[14],
+        vx + c * (ka_vx + 2.0 * (kb_vx + kc_vx) + kd_vx),
+        vy + c * (ka_vy + 2.0 * (kb_vy + kc_vy) + kd_vy),
+        vz + c * (ka_vz + 2.0 * (kb_vz + kc_vz) + kd_vz),
+        *rot,
+        w1 + c * (O1 + 2.0 * (O1b + O1c) + O1d),
+        w2 + c * (O2 + 2.0 * (O2b + O2c) + O2d),
+        w3 + c * (O3 + 2.0 * (O3b + O3c) + O3d),
     )
 
 
-def orthonormalize(r: list[float] | Mat3) -> list[float]:
+def orthonormalize(r: list[float] | tuple[float, ...]) -> list[float]:
     """Gram-Schmidt on the rows of R (row 3 = row 1 x row 2); keeps R in SO(3)."""
     a0, a1, a2, b0, b1, b2 = r[0], r[1], r[2], r[3], r[4], r[5]
     na = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
@@ -197,6 +222,9 @@ class Plant:
     thrust_clips: int = field(init=False, default=0)
     _events: list[Event] = field(init=False, repr=False)
     _gusts: list[tuple[float, Vec3]] = field(init=False, repr=False)
+    _lag_dt_s: float = field(init=False, repr=False, default=-1.0)
+    _lag_e: float = field(init=False, repr=False, default=0.0)
+    _lag_mean_w: float = field(init=False, repr=False, default=0.0)
 
     def __post_init__(self) -> None:
         p = self.params
@@ -242,14 +270,19 @@ class Plant:
         p = self.params
         tau = p.motor_tau_s
         if tau > 0.0:
-            e = math.exp(-dt_s / tau)
-            mean_w = tau / dt_s * (1.0 - e)  # weight of the initial value in the step mean
+            if dt_s != self._lag_dt_s:
+                self._lag_dt_s = dt_s
+                self._lag_e = math.exp(-dt_s / tau)
+                self._lag_mean_w = tau / dt_s * (1.0 - self._lag_e)  # weight of the start value
+            e = self._lag_e
+            mean_w = self._lag_mean_w
             t0 = self.thrust_act_n
             thrust = thrust_cmd_n + (t0 - thrust_cmd_n) * mean_w
             self.thrust_act_n = thrust_cmd_n + (t0 - thrust_cmd_n) * e
-            q = self.torque_act_nm
-            torque = tuple([c + (q0 - c) * mean_w for c, q0 in zip(torque_cmd_nm, q)])
-            self.torque_act_nm = tuple([c + (q0 - c) * e for c, q0 in zip(torque_cmd_nm, q)])
+            c0, c1, c2 = torque_cmd_nm
+            q0, q1, q2 = self.torque_act_nm
+            torque = (c0 + (q0 - c0) * mean_w, c1 + (q1 - c1) * mean_w, c2 + (q2 - c2) * mean_w)
+            self.torque_act_nm = (c0 + (q0 - c0) * e, c1 + (q1 - c1) * e, c2 + (q2 - c2) * e)
         else:
             thrust = thrust_cmd_n
             torque = torque_cmd_nm

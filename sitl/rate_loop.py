@@ -51,16 +51,19 @@ class RateLoop:
         if not active:
             self.reset()
             return (0.0, 0.0, 0.0)
-        out = [0.0, 0.0, 0.0]
         prev = self.prev_rate
-        for i in range(3):
-            e = rate_sp[i] - rate[i]
-            d = 0.0 if prev is None or dt_s <= 0.0 else (rate[i] - prev[i]) / dt_s
-            ii = self.integ[i] + p.ki[i] * e * dt_s
+        use_d = prev is not None and dt_s > 0.0
+        integ = self.integ
+        out = []
+        for i in (0, 1, 2):  # kept as a loop over the three axes: same arithmetic per axis
+            r = rate[i]
+            e = rate_sp[i] - r
+            d = (r - prev[i]) / dt_s if use_d else 0.0  # type: ignore[index]
+            ii = integ[i] + p.ki[i] * e * dt_s
             lim = p.int_lim[i]
             ii = lim if ii > lim else (-lim if ii < -lim else ii)
-            self.integ[i] = ii
+            integ[i] = ii
             u = p.j_ap_kg_m2[i] * (p.kp[i] * e + ii - p.kd[i] * d + p.ff[i] * rate_sp[i])
-            out[i] = u if math.isfinite(u) else 0.0
+            out.append(u if math.isfinite(u) else 0.0)
         self.prev_rate = [rate[0], rate[1], rate[2]]
         return (out[0], out[1], out[2])

@@ -74,7 +74,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.geometry import rot_to_euler, rot_to_quat
-from offboard.link.connection import guard_stream_timestamps, is_loopback, reset_parser
+from offboard.link.connection import (
+    default_busy_poll_s,
+    guard_stream_timestamps,
+    is_loopback,
+    reset_parser,
+)
 from offboard.log import CsvLogWriter
 from sitl.autopilot import (
     ACCEPTED,
@@ -151,6 +156,7 @@ class ServerOptions:
     noise: Noise = field(default_factory=Noise)
     signing_key: bytes | None = None
     quiet: bool = False
+    busy_poll_s: float | None = None  # lockstep: spin this long before blocking; None: auto
 
 
 class SitlServer:
@@ -173,6 +179,7 @@ class SitlServer:
             k: int(round(1e6 / v)) for k, v in DEFAULT_RATES_HZ.items()
         }
         self.next_due_us: dict[str, int] = dict.fromkeys(DEFAULT_RATES_HZ, 0)
+        self._other_due_us = 0  # earliest due time of the streams other than ODOMETRY
         self.conns: list[Any] = []
         self.main = self._open(opts.url, opts.bind)
         if opts.gcs_url:
@@ -188,6 +195,7 @@ class SitlServer:
             self.truth = CsvLogWriter(opts.truth_log, TRUTH_COLUMNS)
         self._truth_every = max(1, int(round(opts.physics_rate_hz / opts.truth_rate_hz)))
         self._truth_k = 0
+        self._truth_rows: list[tuple[Any, ...]] = []
         self._last_flush_wall = time.monotonic()
         self._token_us: int | None = None  # newest answered state time
         self._published_us: int | None = None
@@ -392,6 +400,7 @@ class SitlServer:
             return DENIED
         if interval_us < 0:
             self.intervals_us[name] = None
+            self._other_due_us = 0
             return ACCEPTED
         if interval_us == 0:
             iv = int(round(1e6 / DEFAULT_RATES_HZ[name]))
@@ -401,6 +410,7 @@ class SitlServer:
             iv = int(round(interval_us / self.dt_us)) * self.dt_us
         self.intervals_us[name] = iv
         self.next_due_us[name] = self.t_us
+        self._other_due_us = 0
         return ACCEPTED
 
     def request_message(self, msg_id: int) -> int:
@@ -593,38 +603,61 @@ class SitlServer:
             caps, self.ap.version_int(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5317))
 
     def _telemetry_due(self, include_odometry: bool = True) -> None:
+        """Send every stream that is due (ODOMETRY only with ``include_odometry``)."""
         t = self.t_us
+        if t < self._other_due_us and not self.ap.messages:  # the common case: nothing due
+            if not include_odometry:
+                return
+            if self.intervals_us["ODOMETRY"] is None or self.next_due_us["ODOMETRY"] > t:
+                return
+        nxt = 1 << 62
         for name, iv in self.intervals_us.items():
-            if iv is None or (name == "ODOMETRY" and not include_odometry):
+            if iv is None:
+                continue
+            odo = name == "ODOMETRY"
+            if odo and not include_odometry:
                 continue
             if self.next_due_us[name] <= t:
                 self._send_stream(name)
                 nd = self.next_due_us[name] + iv
                 self.next_due_us[name] = nd if nd > t else t + iv
+            if not odo and self.next_due_us[name] < nxt:
+                nxt = self.next_due_us[name]
+        self._other_due_us = nxt
         while self.ap.messages:
             sev, text = self.ap.messages.pop(0)
             self.send(self.mav.statustext_encode(sev, text.encode()))
 
     # ------------------------------------------------------------------ stepping
     def physics_step(self) -> None:
-        """One physics step of the autopilot and plant, and the truth log."""
+        """One physics step of the autopilot and plant, and the truth log's row (formatted
+        later by :meth:`_drain_truth`, off the lockstep's critical path)."""
         self.ap.step(self.t_us * 1e-6, self.dt_us * 1e-6)
         self.t_us += self.dt_us
         if self.truth is not None:
             self._truth_k += 1
             if self._truth_k >= self._truth_every:
                 self._truth_k = 0
-                self._write_truth()
+                self._truth_rows.append(self._truth_row())
 
-    def _write_truth(self) -> None:
+    def _truth_row(self) -> tuple[Any, ...]:
         s = self.plant.s
         q = rot_to_quat(tuple(s[6:15]))  # type: ignore[arg-type]
         thrust, tau = self.ap.actuator_output()
         b = self.plant.disturbance()
-        assert self.truth is not None
-        self.truth.write((self.t_us * 1e-6, *s[0:6], *q, *s[15:18], self.plant.mass_kg,
-                          *self.plant.j_kg_m2, *b, thrust, *tau, int(self.ap.armed),
-                          self.ap.custom_mode(), int(self.plant.on_ground)))
+        return (self.t_us * 1e-6, *s[0:6], *q, *s[15:18], self.plant.mass_kg,
+                *self.plant.j_kg_m2, *b, thrust, *tau, int(self.ap.armed),
+                self.ap.custom_mode(), int(self.plant.on_ground))
+
+    def _drain_truth(self) -> None:
+        """Write the pending truth rows; flush them to the OS every 0.1 s of wall time."""
+        if self.truth is None:
+            return
+        rows = self._truth_rows
+        if rows:
+            for row in rows:
+                self.truth.write(row)
+            rows.clear()
         now = time.monotonic()
         if now - self._last_flush_wall >= 0.1:
             self.truth.flush()
@@ -660,6 +693,7 @@ class SitlServer:
                 n += 1
             if n == 200:
                 self.counters["overruns"] += 1
+            self._drain_truth()
             if until_token and self._token_us is not None and self._published_us is not None \
                     and self._token_us >= self._published_us:
                 return
@@ -672,6 +706,8 @@ class SitlServer:
 
     def _run_lockstep(self) -> None:
         timeout = self.opts.lockstep_timeout_s
+        spin_s = default_busy_poll_s() if self.opts.busy_poll_s is None \
+            else max(0.0, self.opts.busy_poll_s)
         self._telemetry_due()  # publish the state at t = 0
         last_pub_wall = time.monotonic()
         while not self._done():
@@ -686,8 +722,11 @@ class SitlServer:
                 self.next_due_us["ODOMETRY"] = self.t_us  # publish the state of the new period
                 self._telemetry_due()
                 last_pub_wall = time.monotonic()
+                self._drain_truth()  # while the companion computes its answer
                 continue
             wait_start = time.monotonic()
+            if spin_s and self._engaged and self._spin_for_answer(pub, spin_s):
+                continue
             self.poll(min(timeout, 0.5))
             if self._token_us is not None and pub is not None and self._token_us >= pub:
                 continue
@@ -702,9 +741,20 @@ class SitlServer:
                 self.counters["lockstep_timeouts"] += 1
                 self._run_realtime(1.0, until_token=True)
 
+    def _spin_for_answer(self, pub: int | None, spin_s: float) -> bool:
+        """Poll without blocking for up to ``spin_s`` until the state ``pub`` is answered
+        (see :func:`offboard.link.connection.default_busy_poll_s`)."""
+        until = time.perf_counter() + spin_s
+        while time.perf_counter() < until and not self._stop:
+            self.poll(0.0)
+            if self._token_us is not None and pub is not None and self._token_us >= pub:
+                return True
+        return False
+
     def close(self) -> None:
         """Flush the truth log and close the sockets."""
         if self.truth is not None:
+            self._drain_truth()
             self.truth.close()
         for c in self.conns:
             with contextlib.suppress(OSError):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -91,3 +92,85 @@ def test_serial_url_reads_and_writes_over_a_pty() -> None:
         link.close()
         os.close(master)
         os.close(slave)
+
+
+FIELDS14 = ("x", "y", "z", "q0", "q1", "q2", "q3", "vx", "vy", "vz", "rollspeed", "pitchspeed",
+            "yawspeed")
+
+
+@given(st.sampled_from(FIELDS14), st.sampled_from((math.nan, math.inf, -math.inf)))
+@settings(max_examples=60, deadline=None)
+def test_odometry_with_a_non_finite_field_is_refused(field: str, bad: float) -> None:
+    vals = {"x": 1.0, "y": -2.0, "z": -3.0, "vx": 0.5, "vy": 0.0, "vz": 0.1, "rollspeed": 0.2,
+            "pitchspeed": -0.1, "yawspeed": 0.0}
+    q = [1.0, 0.0, 0.0, 0.0]
+    if field.startswith("q") and field[1:].isdigit():
+        q[int(field[1])] = bad
+    else:
+        vals[field] = bad
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    buf = enc.odometry_encode(5, 1, 12, vals["x"], vals["y"], vals["z"], q, vals["vx"],
+                              vals["vy"], vals["vz"], vals["rollspeed"], vals["pitchspeed"],
+                              vals["yawspeed"], NAN21, NAN21, 0, 0, 100).pack(enc)
+    for m in (decode_odometry(buf), mavlink.MAVLink(None).parse_buffer(buf)[0]):
+        assert m is not None and odometry_to_state(m) is None
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(0, 255), st.integers(0, 255),
+       st.integers(0, 255), st.tuples(f32, f32, f32, f32), f32, f32, f32,
+       st.floats(0.0, 1.0, width=32), st.integers(0, 255), st.integers(1, 255),
+       st.integers(0, 255))
+@settings(max_examples=300, deadline=None)
+def test_fast_attitude_target_encoder_matches_pymavlink(tb, ts, tc, mask, q, r, p, y, thrust,
+                                                        seq, sysid, compid) -> None:
+    from offboard.link.fastcodec import encode_attitude_target
+
+    enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    enc.seq = seq
+    ref = enc.set_attitude_target_encode(tb, ts, tc, mask, list(q), r, p, y, thrust).pack(enc)
+    assert encode_attitude_target(seq, sysid, compid, tb, ts, tc, mask, q, r, p, y,
+                                  thrust) == ref
+
+
+def test_link_sends_the_same_setpoint_bytes_fast_or_signed(tmp_path) -> None:
+    """Link.send_attitude_target: the fast encoder's frame is pymavlink's, and with a signing
+    key it goes through pymavlink (signed); both decode to the same fields."""
+    import socket
+
+    from offboard.link.connection import Link
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    port = rx.getsockname()[1]
+    frames = []
+    for key in (None, b"k" * 32):
+        link = Link(f"udpout:127.0.0.1:{port}", 7, 191, tlog_path=str(tmp_path / "t.tlog"),
+                    signing_key=key)
+        try:
+            link.send_attitude_target(4321, (1, 1), 128, (1.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.3),
+                                      0.55)
+            frames.append(rx.recv(512))
+        finally:
+            link.close()
+    rx.close()
+    fast, signed = frames
+    ref = mavlink.MAVLink(None, srcSystem=7, srcComponent=191)
+    want = ref.set_attitude_target_encode(4321, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], 0.1, -0.2,
+                                          0.3, 0.55).pack(ref)
+    assert fast == want
+    assert signed[2] & 0x01 and len(signed) == len(want) + 13  # signed: flag and signature
+    for buf in (fast, signed):
+        m = mavlink.MAVLink(None).parse_buffer(buf)[0]
+        assert m.get_type() == "SET_ATTITUDE_TARGET" and m.time_boot_ms == 4321
+        assert (m.type_mask, m.thrust) == (128, pytest.approx(0.55))
+        assert (m.body_roll_rate, m.body_yaw_rate) == (pytest.approx(0.1), pytest.approx(0.3))
+
+
+def test_busy_poll_only_with_two_cpus(monkeypatch: pytest.MonkeyPatch) -> None:
+    from offboard.link import connection
+
+    monkeypatch.setattr(connection.os, "sched_getaffinity", lambda _pid: {0})
+    assert connection.default_busy_poll_s() == 0.0  # one CPU: spinning would starve the peer
+    monkeypatch.setattr(connection.os, "sched_getaffinity", lambda _pid: {0, 1})
+    assert connection.default_busy_poll_s() == connection.BUSY_POLL_S > 0.0

@@ -30,7 +30,31 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.link.fastcodec import FAST_ODOMETRY, decode_odometry
+from offboard.link.fastcodec import (
+    FAST_ENCODE,
+    FAST_ODOMETRY,
+    decode_odometry,
+    encode_attitude_target,
+)
+
+BUSY_POLL_S = 0.002
+
+
+def default_busy_poll_s() -> float:
+    """How long a lockstep loop spins on its socket before it blocks: BUSY_POLL_S when
+    this process may run on two or more CPUs, else 0 (spinning on one CPU would starve
+    the peer it waits for).
+
+    In lockstep the two processes answer each other in strict turn; a process that
+    blocks in select() between turns pays the wake-up of an idle CPU (tens of
+    microseconds on a VM) twice a tick. Spinning for a bounded time, then blocking,
+    keeps both CPUs awake while the exchange runs and costs nothing once it stops.
+    """
+    try:
+        ncpu = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        ncpu = os.cpu_count() or 1
+    return BUSY_POLL_S if ncpu >= 2 else 0.0
 
 
 class LinkError(Exception):
@@ -66,6 +90,7 @@ class Link:
         self._is_udp = isinstance(self.conn, mavutil.mavudp)
         # fast ODOMETRY decoding: UDP (one datagram, whole frames) and no signing to check
         self._fast = FAST_ODOMETRY and self._is_udp and signing_key is None
+        self._fast_tx = FAST_ENCODE and signing_key is None
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id,
                                     allow_unsigned_callback=self._allow_unsigned)
@@ -139,6 +164,28 @@ class Link:
         if self._tlog is not None:
             self._tlog.write(_stamp() + buf)
 
+    def send_attitude_target(self, time_boot_ms: int, target: tuple[int, int], type_mask: int,
+                             q: tuple[float, float, float, float],
+                             rates_frd_rad_s: tuple[float, float, float],
+                             thrust_norm: float) -> None:
+        """SET_ATTITUDE_TARGET (the setpoint of every rate-output tick); packed by the fast
+        encoder unless signing is on, the same bytes either way."""
+        if not self._fast_tx:
+            self.send(self.mav.set_attitude_target_encode(
+                time_boot_ms, target[0], target[1], type_mask, list(q), *rates_frd_rad_s,
+                thrust_norm))
+            return
+        mav = self.mav
+        buf = encode_attitude_target(mav.seq, mav.srcSystem, mav.srcComponent, time_boot_ms,
+                                     target[0], target[1], type_mask, q, rates_frd_rad_s[0],
+                                     rates_frd_rad_s[1], rates_frd_rad_s[2], thrust_norm)
+        mav.seq = (mav.seq + 1) % 256
+        with contextlib.suppress(OSError):
+            self.conn.write(buf)
+        self.counters["tx_msgs"] += 1
+        if self._tlog is not None:
+            self._tlog.write(_stamp() + buf)
+
     def flush_log(self) -> None:
         """Flush the tlog to the OS."""
         if self._tlog is not None:
@@ -202,4 +249,5 @@ def guard_stream_timestamps(mav: Any) -> None:
     mav.check_signature = checked
 
 
-__all__ = ["Link", "LinkError", "guard_stream_timestamps", "mavlink", "reset_parser"]
+__all__ = ["BUSY_POLL_S", "Link", "LinkError", "default_busy_poll_s", "guard_stream_timestamps",
+           "mavlink", "reset_parser"]

@@ -1,13 +1,17 @@
-"""A fast decoder for the app's state message (ODOMETRY), with pymavlink's interface.
+"""Fast codecs for the two messages of every tick, byte for byte what pymavlink does.
 
-The state message arrives every tick; pymavlink's generic decoder costs ~40 us for it.
-This decodes the common case (one unsigned MAVLink 2 ODOMETRY frame per datagram, good
-CRC) in ~6 us; anything else goes through pymavlink as before.
+* The state message (ODOMETRY) arrives every tick; pymavlink's generic decoder costs
+  ~40 us for it. :func:`decode_odometry` takes the common case (one unsigned MAVLink 2
+  ODOMETRY frame per datagram, good CRC) in ~6 us; anything else goes through pymavlink.
+* The setpoint (SET_ATTITUDE_TARGET) leaves every tick; :func:`encode_attitude_target`
+  packs the unsigned MAVLink 2 frame pymavlink would, without its per-message objects.
+  With signing the app uses pymavlink's path.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -23,6 +27,13 @@ _ODO_UNPACK = _ODO.unpacker.unpack
 _ODO_SIZE = _ODO.unpacker.size
 _ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
 FAST_ODOMETRY = _crc16 is not None
+FAST_ENCODE = _crc16 is not None
+
+_SAT = mavlink.MAVLink_set_attitude_target_message
+_SAT_PACK = _SAT.unpacker.pack
+_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 
 
 class FastOdometry:
@@ -70,3 +81,18 @@ def decode_odometry(data: bytes) -> FastOdometry | None:
     m.frame_id, m.child_frame_id = f[56], f[57]
     m._sys, m._comp, m._buf = data[5], data[6], bytes(data)
     return m
+
+
+def encode_attitude_target(seq: int, sysid: int, compid: int, time_boot_ms: int,
+                           target_system: int, target_component: int, type_mask: int,
+                           q: tuple[float, float, float, float], roll_rate: float,
+                           pitch_rate: float, yaw_rate: float, thrust: float) -> bytes:
+    """The unsigned MAVLink 2 SET_ATTITUDE_TARGET frame that pymavlink packs for these
+    fields, with sequence number ``seq`` (the caller advances it)."""
+    payload = _SAT_PACK(time_boot_ms, q[0], q[1], q[2], q[3], roll_rate, pitch_rate, yaw_rate,
+                        thrust, target_system, target_component, type_mask)
+    plen = len(payload)  # MAVLink 2 drops trailing zero bytes of the payload
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    frame = _HEADER.pack(253, plen, 0, 0, seq, sysid, compid, 82, 0) + payload[:plen]
+    return frame + _CRC.pack(_crc16(frame[1:] + _SAT_CRC_EXTRA, 0xFFFF))

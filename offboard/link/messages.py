@@ -14,7 +14,7 @@ from typing import Any
 from offboard.geometry import quat_to_rot
 from offboard.link.connection import mavlink
 from offboard.thrustcurve import ThrustCurve
-from offboard.types import RateCommand, TorqueCommand, VehicleState
+from offboard.types import TorqueCommand, VehicleState
 
 # SET_ATTITUDE_TARGET type_mask: attitude ignored, body rates used, thrust used
 RATES_ONLY_MASK = 128
@@ -22,13 +22,16 @@ RATES_ONLY_MASK = 128
 
 def odometry_to_state(m: Any) -> VehicleState | None:
     """ODOMETRY -> VehicleState (t_s from ``time_usec``); None if unusable."""
-    vals = (m.x, m.y, m.z, *m.q, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed)
-    if not all(math.isfinite(v) for v in vals):
+    q = m.q
+    # One test for all 14 fields: a NaN or infinity anywhere makes the sum non-finite, and
+    # the fields are float32 on the wire, so finite ones cannot overflow the float64 sum.
+    if not math.isfinite(m.x + m.y + m.z + q[0] + q[1] + q[2] + q[3] + m.vx + m.vy + m.vz
+                         + m.rollspeed + m.pitchspeed + m.yawspeed):
         return None
     if m.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
         return None
     try:
-        r = quat_to_rot(tuple(m.q))  # type: ignore[arg-type]
+        r = quat_to_rot(tuple(q))  # type: ignore[arg-type]
     except ValueError:
         return None
     if m.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
@@ -40,21 +43,6 @@ def odometry_to_state(m: Any) -> VehicleState | None:
         vel = (m.vx, m.vy, m.vz)
     return VehicleState(m.time_usec * 1e-6, (m.x, m.y, m.z), vel, r,
                         (m.rollspeed, m.pitchspeed, m.yawspeed))
-
-
-def rate_setpoint(mav: Any, cmd: RateCommand, curve: ThrustCurve, stamp_ms: int,
-                  target: tuple[int, int]) -> tuple[Any, bool, bool]:
-    """SET_ATTITUDE_TARGET with the attitude ignored: FRD body rates and normalized thrust.
-
-    Returns the message, whether the thrust had to be clipped to [0, 1], and False
-    (rates are sent as computed; the controller clips them itself when configured).
-    """
-    u, clipped = curve.to_normalized(cmd.thrust_n)
-    w = cmd.omega_frd_rad_s
-    msg = mav.set_attitude_target_encode(stamp_ms & 0xFFFFFFFF, target[0], target[1],
-                                         RATES_ONLY_MASK, [1.0, 0.0, 0.0, 0.0],
-                                         w[0], w[1], w[2], u)
-    return msg, clipped, False
 
 
 def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
@@ -81,4 +69,4 @@ def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
 from offboard.link.fastcodec import FAST_ODOMETRY, FastOdometry, decode_odometry  # noqa: E402
 
 __all__ = ["FAST_ODOMETRY", "FastOdometry", "actuator_setpoint", "decode_odometry",
-           "odometry_to_state", "rate_setpoint"]
+           "odometry_to_state"]
