@@ -331,6 +331,10 @@ CONTROLLER_SCHEMA: Schema = {
     "rate_output": {
         "clip_rad_s": _f(None, 0.0, 100.0, lo_open=True, unit="rad/s", nullable=True),
         "tau_ff_s": _f(0.0, 0.0, 1.0, unit="s"),
+        # predict the state over the link's round trip (offboard.control.predictor):
+        # auto = measured by TIMESYNC in real time (none in lockstep), fixed = latency_s
+        "latency_compensation": _choice("auto", "auto", "off", "fixed"),
+        "latency_s": _f(0.0, 0.0, 0.2, unit="s"),
     },
     "bias_compensation": Spec("bool", False),
     "yaw": {
@@ -567,6 +571,8 @@ class Mission:
     landing: LandingConfig = field(default_factory=LandingConfig)
     prime_s: float = 1.5
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    latency_compensation: str = "off"  # "auto" | "off" | "fixed" (rate output only)
+    latency_s: float = 0.0  # the horizon when "fixed"
 
 
 def _build_mission(d: dict[str, Any], file: str) -> Mission:
@@ -621,6 +627,8 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
         thrust_curve=curve, takeoff=TakeoffConfig(**d["takeoff"]),
         landing=LandingConfig(**d["landing"]), prime_s=d["prime_s"],
         safety=_build_safety(d["safety"], file),
+        latency_compensation=c["rate_output"]["latency_compensation"],
+        latency_s=c["rate_output"]["latency_s"],
     )
 
 

@@ -29,6 +29,7 @@ from typing import Any
 from offboard import mission as fsm
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController
+from offboard.control.predictor import LatencyPredictor
 from offboard.link.connection import Link, LinkError, default_busy_poll_s, mavlink
 from offboard.link.messages import RATES_ONLY_MASK, actuator_setpoint, odometry_to_state
 from offboard.log import CsvLogWriter, write_json
@@ -44,7 +45,9 @@ from offboard.record import (
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
-LINK_COLUMNS = ("phase", "latency_ms", "dt_s")
+LINK_COLUMNS = ("phase", "latency_ms", "dt_s", "horizon_ms")
+TIMESYNC_PERIOD_S = 0.1  # round-trip probes for latency_compensation: auto (real time)
+RTT_WINDOW = 50  # the horizon comes from the last RTT_WINDOW round trips
 STATE_MSGS = ("ODOMETRY", "EXTENDED_SYS_STATE", "ATTITUDE_TARGET")
 
 
@@ -116,6 +119,17 @@ class Runner:
         self._last_nvf_t = -1.0
         self._wall0 = time.monotonic()
         self._status_tty = sys.stderr.isatty()
+        # latency compensation (rate output): the predictor, the round trips measured
+        c = mission.controller
+        mode = getattr(mission, "latency_compensation", "off")
+        self.latency_mode = mode if c.output == "rate" else "off"
+        self.predictor = (LatencyPredictor(c.g_m_s2, rate_tau_s=c.tau_ff_s)
+                          if self.latency_mode != "off" else None)
+        self.rtt_s: list[float] = []  # every round trip measured (TIMESYNC)
+        self._ts_out: dict[int, float] = {}  # outstanding probe stamps (ns) -> sent
+        self._last_ts_probe = 0.0
+        self.horizon_s = 0.0
+        self.horizons_s: list[float] = []  # the horizon of every tracked tick
 
     # ------------------------------------------------------------------ setup
     def _open(self) -> None:
@@ -212,6 +226,8 @@ class Runner:
             self.stats.states_received += 1
             self._tick(st, t_rx, m.time_usec)
             return True
+        if t == "TIMESYNC":
+            self._on_timesync(m)
         self.obs.observe(m, self._clock())
         if t == "STATUSTEXT":
             self._event(f"autopilot: {m.text}")
@@ -246,6 +262,10 @@ class Runner:
         self.prev_state_t = st.t_s
         self.state = st
         self.state_rx_wall = time.monotonic()
+        if (self.latency_mode == "auto" and not self.opts.lockstep
+                and self.state_rx_wall - self._last_ts_probe >= TIMESYNC_PERIOD_S):
+            self._probe_rtt()  # only while states flow: a silent link gets nothing but HB
+            self._last_ts_probe = self.state_rx_wall
         if self.machine.streaming and self.obs.safety_violation is None:
             why = fsm.check_safety(self.mission.safety, st)
             if why is not None:
@@ -274,12 +294,21 @@ class Runner:
         else:
             self.plan = step.plan
             ref = step.plan.update(st.t_s)
-            cmd, status = self.ctrl.step(st, ref, dt)
+            h = self._horizon()
+            if self.predictor is not None and h > 0.0:
+                # evaluate the law at the state the setpoint will meet, one round trip on
+                sp = self.predictor.predict(st, h, *self._model_estimates())
+                cmd, status = self.ctrl.step(sp, step.plan.update(sp.t_s), dt)
+            else:
+                cmd, status = self.ctrl.step(st, ref, dt)
+            self.horizons_s.append(h)
             if not _finite_cmd(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
                 self._trip(f"non-finite command {tuple(cmd)} or estimate {self.ctrl.est}")
                 cmd = RateCommand(0.0, (0.0, 0.0, 0.0)) if m.controller.output == "rate" \
                     else TorqueCommand(0.0, (0.0, 0.0, 0.0))
         if isinstance(cmd, RateCommand):
+            if self.predictor is not None:
+                self.predictor.record(st.t_s, cmd.thrust_n, cmd.omega_frd_rad_s)
             u, clipped = self.curve.to_normalized(cmd.thrust_n)
             other_clipped = False  # rates go as computed (the controller clips them itself)
             self.link.send_attitude_target((stamp_us // 1000) & 0xFFFFFFFF, target,
@@ -304,7 +333,7 @@ class Runner:
     def _log(self, st: VehicleState, ref_pos: Any, cmd: Any, status: Any, phase: str,
              latency_ms: float, dt: float) -> None:
         row = (*make_row(st, ref_pos, cmd, status, math.nan), _PHASE_CODES.get(phase, -1),
-               latency_ms, dt)
+               latency_ms, dt, self.horizon_s * 1e3)
         self.rows.append(row)
         self.last_err_m = row[7]
         if self.csv is not None:
@@ -328,6 +357,46 @@ class Runner:
         t_ms = int(t_s * 1000) & 0xFFFFFFFF
         self.link.send(self.link.mav.named_value_float_encode(t_ms, b"m_hat", status.m_hat_kg))
         self.link.send(self.link.mav.named_value_float_encode(t_ms, b"z1_norm", err_m))
+
+    def _probe_rtt(self) -> None:
+        """TIMESYNC request (tc1 = 0, ts1 = our clock in ns); the answer gives a round trip."""
+        assert self.link is not None
+        ns = time.monotonic_ns()
+        self._ts_out[ns] = time.monotonic()
+        if len(self._ts_out) > 20:  # unanswered probes are forgotten
+            self._ts_out.pop(next(iter(self._ts_out)))
+        self.link.send(self.link.mav.timesync_encode(0, ns))
+
+    def _on_timesync(self, m: Any) -> None:
+        """An answer to one of our probes: tc1 != 0 and ts1 one of our stamps."""
+        if getattr(m, "tc1", 0) == 0 or m.ts1 not in self._ts_out:
+            return
+        del self._ts_out[m.ts1]
+        self.rtt_s.append((time.monotonic_ns() - m.ts1) * 1e-9)
+
+    def _horizon(self) -> float:
+        """The prediction horizon: fixed, or (auto, real time) the 90th percentile of the
+        last RTT_WINDOW round trips (a late setpoint hurts more than an early one); 0 in
+        lockstep, where a setpoint meets the very state it answers."""
+        if self.latency_mode == "fixed":
+            h = self.mission.latency_s
+        elif self.latency_mode == "auto" and not self.opts.lockstep and len(self.rtt_s) >= 5:
+            w = sorted(self.rtt_s[-RTT_WINDOW:])
+            h = min(w[min(len(w) - 1, int(0.9 * len(w)))], 0.2)
+        else:
+            h = 0.0
+        self.horizon_s = h
+        return h
+
+    def _model_estimates(self) -> tuple[float, tuple[float, float, float]]:
+        """m_hat and b1_hat for the predictor, inside their known bounds."""
+        c = self.mission.controller
+        e = self.ctrl.est
+        m_hat = 1.0 / e[0] if e[0] > 0.0 else c.m_max_kg
+        m_hat = min(max(m_hat, c.m_min_kg), c.m_max_kg)
+        bb = c.bbar_m_s2
+        return m_hat, (min(max(e[1], -bb), bb), min(max(e[2], -bb), bb),
+                       min(max(e[3], -bb), bb))
 
     def _send_heartbeat(self) -> None:
         assert self.link is not None
@@ -386,6 +455,8 @@ class Runner:
             line = (f"t {st.t_s:7.2f} s  {self.machine.phase_name:9s} |z1| {err:6.3f} m  "
                     f"m_hat {status.m_hat_kg:5.3f} kg  T/Tb {status.thrust_n / bound:4.2f}  "
                     f"rx {rx / dt_wall:5.0f}/s tx {tx / dt_wall:5.0f}/s")
+            if self.horizon_s > 0.0:
+                line += f"  predict {self.horizon_s * 1e3:3.0f} ms"
         else:
             line = (f"t {st.t_s:7.2f} s  {self.machine.phase_name:9s} "
                     f"rx {rx / dt_wall:5.0f}/s tx {tx / dt_wall:5.0f}/s")
@@ -441,6 +512,12 @@ class Runner:
             "tokens_sent": self.stats.tokens_sent,
             "thrust_clips": self.stats.thrust_clips,
             "torque_clips": self.stats.torque_clips,
+            "latency_compensation": self.latency_mode,
+            "rtt_samples": len(self.rtt_s),
+            "rtt_p50_ms": _ms(_pct(sorted(self.rtt_s), 0.50)),
+            "rtt_p90_ms": _ms(_pct(sorted(self.rtt_s), 0.90)),
+            "horizon_p50_ms": _ms(_pct(sorted(self.horizons_s), 0.50)),
+            "horizon_max_ms": _ms(max(self.horizons_s) if self.horizons_s else None),
             "link_counters": dict(self.link.counters) if self.link else {},
             "phases": self.machine.phase_log,
             "preflight": self.machine.preflight.to_dict(),
@@ -473,6 +550,10 @@ def _finite_cmd(cmd: Any) -> bool:
     vals = (cmd.thrust_n, *(cmd.omega_frd_rad_s if isinstance(cmd, RateCommand)
                             else cmd.torque_frd_nm))
     return all(math.isfinite(v) for v in vals)
+
+
+def _ms(x: float | None) -> float | None:
+    return None if x is None else round(x * 1e3, 3)
 
 
 def _pct(xs: list[float], q: float) -> float | None:

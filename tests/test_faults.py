@@ -621,21 +621,25 @@ def test_loss_30_percent_completes_or_aborts_safely(
 
 def test_delay_jitter_completes(flights: Callable[[str], Flight],
                                 record_property: Callable[[str, object], None]) -> None:
-    """20 ms +- 10 ms each way: the flight completes, or (seen in some runs with the current
-    demo setting) the 45 deg tilt limit trips and the safety action lands it. Either way the
-    vehicle ends on the ground; the degradation is recorded (docs/faults.md)."""
+    """20 ms +- 10 ms each way (about 50 ms of round trip with the relay's order-keeping):
+    the flight completes. The app measures the round trip (TIMESYNC) and predicts the state
+    over it (latency_compensation: auto); without that the rate-output loop rings and the
+    45 deg tilt limit tripped in about one run in four. Degradation: docs/faults.md."""
     clean, f = flights("clean"), flights("delay20")
     _common_checks(f)
+    assert f.code == 0, f.describe()
     assert f.landed(), f.describe()
-    if f.code != 0:
-        assert f.code == 1 and "safety: tilt" in f.summary["exit_reason"], f.describe()
-        _record(record_property, f, outcome="safety land")
-        return
+    s = f.summary
+    assert s["latency_compensation"] == "auto"
+    assert 35.0 <= s["rtt_p50_ms"] <= 80.0, s["rtt_p50_ms"]  # the relay's delay, measured
+    assert s["horizon_p50_ms"] >= s["rtt_p50_ms"], s  # the 90th percentile of the RTT
+    assert clean.summary["horizon_p50_ms"] < 10.0, clean.summary  # loopback: ~1 ms
     ratio = _steady(f) / _steady(clean)
-    _record(record_property, f, ratio_vs_clean=ratio, outcome="completed")
-    # about 0.11 - 0.14 m with the current setting, whose feed-forward is tuned for an
-    # on-board link, not 40 ms of round trip. A sanity bound:
-    assert _steady(f) < 0.3, (f.describe(), clean.describe())
+    _record(record_property, f, ratio_vs_clean=ratio, outcome="completed",
+            rtt_p50_ms=s["rtt_p50_ms"], horizon_p50_ms=s["horizon_p50_ms"])
+    # measured 0.031 m (2.5x clean) in 4 of 4 seeds; without compensation 0.11 - 0.14 m
+    assert _steady(f) < 0.08, (f.describe(), clean.describe())
+    assert abs(s["m_hat_final_kg"] - 0.30) < 0.015, s["m_hat_final_kg"]
 
 
 def _failsafe_checks(f: Flight, t_cut: float) -> tuple[float, float]:

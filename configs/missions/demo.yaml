@@ -34,6 +34,7 @@ controller:
   rate_output:
     clip_rad_s: 2.0        # per-axis clip: tames the transients of rate output
     tau_ff_s: 0.04         # derivative feed-forward ~ the rate loop's time constant
+    latency_compensation: auto  # predict over the measured round trip (docs/faults.md)
   adaptation:
     gamma1: 0.8
     gamma2: 0.01
