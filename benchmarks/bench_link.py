@@ -8,7 +8,10 @@
   SITL process to the disarm; median (and all runs) of ``--repeat`` flights.
   Both processes busy-poll between turns (``--busy-poll-ms``, on with two or more CPUs).
 * ``host_sum_range_1000_us``: ``sum(range(1000))`` in microseconds, to tell a slow host
-  from a slow commit (this machine's host has measured 12 to 24 us).
+  from a slow commit (this machine's host has measured 12 to 24 us);
+  ``host_steal_fraction``: the share of CPU time the hypervisor took during the lockstep
+  flights (``/proc/stat``, Linux; None elsewhere). Both processes compute in turn, so steal
+  time lands on the critical path: 0.3 % of steal measured 12.1 - 13.8x, about 20 % 8 - 10x.
 * ``realtime_*``: the same mission in real time, 30 s of tracking at 250 Hz: tick
   latency (state received -> setpoint sent) p50 / p99 / max and missed ticks.
 """
@@ -56,6 +59,15 @@ def host_reference_us() -> float:
                  1)
 
 
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(all CPU ticks, steal ticks) from /proc/stat, or None."""
+    try:
+        f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return sum(f[:8]), (f[7] if len(f) > 7 else 0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--json", action="store_true")
@@ -64,9 +76,13 @@ def main() -> None:
     a = ap.parse_args()
     out: dict = {"host_sum_range_1000_us": host_reference_us()}
     runs = []
+    cpu0 = _cpu_ticks()
     for _ in range(max(1, a.repeat)):
         s, wall = fly(60.0, lockstep=True)
         runs.append((s["duration_s"] / wall, s["duration_s"], wall, s["exit_reason"]))
+    cpu1 = _cpu_ticks()
+    out["host_steal_fraction"] = (
+        round((cpu1[1] - cpu0[1]) / max(1, cpu1[0] - cpu0[0]), 3) if cpu0 and cpu1 else None)
     runs.sort()
     med = runs[len(runs) // 2]
     out.update({

@@ -190,11 +190,11 @@ class Runner:
                 self._last_hb = now
             if self.opts.max_wall_s is not None and now - self._wall0 > self.opts.max_wall_s:
                 self.obs.interrupt_requested = True
-            msgs = link.poll(0.0) if spin_s else None
+            msgs = link.poll(0.0, until_state=True) if spin_s else None
             if spin_s and not msgs:  # lockstep: spin a little before blocking
                 until = time.perf_counter() + spin_s
                 while not msgs and time.perf_counter() < until:
-                    msgs = link.poll(0.0)
+                    msgs = link.poll(0.0, until_state=True)
             if not msgs:
                 msgs = link.poll(0.02)
             t_rx = time.perf_counter()

@@ -254,8 +254,9 @@ class SitlServer:
                 pass
         self.counters["tx_msgs"] += 1
 
-    def poll(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for input, then read and dispatch everything available."""
+    def poll(self, timeout_s: float, answer_to: int | None = None) -> None:
+        """Wait up to ``timeout_s`` for input, then read and dispatch everything available;
+        with ``answer_to`` (a published state time, us) stop as soon as it is answered."""
         fds = self._fds
         if fds and timeout_s > 0:
             try:
@@ -280,6 +281,8 @@ class SitlServer:
                     if sp is not None:
                         self.counters["rx_msgs"] += 1
                         self._attitude_target(*sp)
+                        if answer_to is not None and self._answered(answer_to):
+                            return
                         continue
                 try:
                     msgs = mav.parse_buffer(data)
@@ -295,6 +298,11 @@ class SitlServer:
                     reset_parser(mav)
                 for m in msgs or ():
                     self._dispatch(m, c)
+                if answer_to is not None and self._answered(answer_to):
+                    return
+
+    def _answered(self, pub_us: int) -> bool:
+        return self._token_us is not None and self._token_us >= pub_us
 
     # ------------------------------------------------------------------ dispatch
     def _dispatch(self, m: Any, conn: Any) -> None:
@@ -745,9 +753,11 @@ class SitlServer:
         """Poll without blocking for up to ``spin_s`` until the state ``pub`` is answered
         (see :func:`offboard.link.connection.default_busy_poll_s`)."""
         until = time.perf_counter() + spin_s
+        if pub is None:
+            return False
         while time.perf_counter() < until and not self._stop:
-            self.poll(0.0)
-            if self._token_us is not None and pub is not None and self._token_us >= pub:
+            self.poll(0.0, answer_to=pub)
+            if self._answered(pub):
                 return True
         return False
 

@@ -104,8 +104,12 @@ class Link:
         """The file descriptor to wait on, if the transport has one."""
         return getattr(self.conn, "fd", None)
 
-    def poll(self, timeout_s: float) -> list[Any]:
-        """Wait up to ``timeout_s`` for input; return all messages received, in order."""
+    def poll(self, timeout_s: float, until_state: bool = False) -> list[Any]:
+        """Wait up to ``timeout_s`` for input; return all messages received, in order.
+
+        With ``until_state`` it returns as soon as it has decoded a state (ODOMETRY) by the
+        fast path; what arrived after it stays queued for the next call (lockstep's
+        critical path skips the empty read that would end the loop)."""
         fd = self.fileno()
         if timeout_s > 0.0:
             if fd is not None:
@@ -131,6 +135,8 @@ class Link:
                     if self._tlog is not None:
                         self._tlog.write(_stamp() + data)
                     out.append(m)
+                    if until_state:
+                        break
                     continue
             try:
                 msgs = self.mav.parse_buffer(data)
