@@ -294,7 +294,8 @@ class Runner:
         else:
             self.plan = step.plan
             ref = step.plan.update(st.t_s)
-            h = self._horizon()
+            h = self._horizon() if self._airborne(phase) else 0.0
+            self.horizon_s = h
             if self.predictor is not None and h > 0.0:
                 # evaluate the law at the state the setpoint will meet, one round trip on
                 sp = self.predictor.predict(st, h, *self._model_estimates())
@@ -387,6 +388,14 @@ class Runner:
             h = 0.0
         self.horizon_s = h
         return h
+
+    def _airborne(self, phase: str | None) -> bool:
+        """Whether to predict: the model has no ground, so only in the air (the autopilot's
+        EXTENDED_SYS_STATE says IN_AIR; without it, while tracking)."""
+        ls = self.obs.landed_state
+        if ls is None:
+            return phase == "track"
+        return ls == mavlink.MAV_LANDED_STATE_IN_AIR
 
     def _model_estimates(self) -> tuple[float, tuple[float, float, float]]:
         """m_hat and b1_hat for the predictor, inside their known bounds."""
