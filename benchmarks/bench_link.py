@@ -11,7 +11,8 @@
   from a slow commit (this machine's host has measured 12 to 24 us);
   ``host_steal_fraction``: the share of CPU time the hypervisor took during the lockstep
   flights (``/proc/stat``, Linux; None elsewhere). Both processes compute in turn, so steal
-  time lands on the critical path: 0.3 % of steal measured 12.1 - 13.8x, about 20 % 8 - 10x.
+  time lands on the critical path: with 0.3 - 0.5 % of steal the flights measured
+  11.8 - 13.8x; in a set with about 10 % (over the whole benchmark) 10.0 - 11.7x.
 * ``realtime_*``: the same mission in real time, 30 s of tracking at 250 Hz: tick
   latency (state received -> setpoint sent) p50 / p99 / max and missed ticks.
 """

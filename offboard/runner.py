@@ -22,6 +22,7 @@ import math
 import signal
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -126,10 +127,10 @@ class Runner:
         self.predictor = (LatencyPredictor(c.g_m_s2, rate_tau_s=c.tau_ff_s)
                           if self.latency_mode != "off" else None)
         self.rtt_s: list[float] = []  # every round trip measured (TIMESYNC)
-        self._ts_out: dict[int, float] = {}  # outstanding probe stamps (ns) -> sent
+        self._ts_out: deque[int] = deque(maxlen=20)  # outstanding probe stamps (ns)
         self._last_ts_probe = 0.0
-        self.horizon_s = 0.0
-        self.horizons_s: list[float] = []  # the horizon of every tracked tick
+        self._auto_horizon_s = 0.0  # from the round trips, updated as they arrive
+        self.horizon_s = 0.0  # the horizon of the last tick
 
     # ------------------------------------------------------------------ setup
     def _open(self) -> None:
@@ -294,15 +295,13 @@ class Runner:
         else:
             self.plan = step.plan
             ref = step.plan.update(st.t_s)
-            h = self._horizon() if self._airborne(phase) else 0.0
-            self.horizon_s = h
+            h = self.horizon_s = self._horizon() if self._airborne(phase) else 0.0
             if self.predictor is not None and h > 0.0:
                 # evaluate the law at the state the setpoint will meet, one round trip on
                 sp = self.predictor.predict(st, h, *self._model_estimates())
                 cmd, status = self.ctrl.step(sp, step.plan.update(sp.t_s), dt)
             else:
                 cmd, status = self.ctrl.step(st, ref, dt)
-            self.horizons_s.append(h)
             if not _finite_cmd(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
                 self._trip(f"non-finite command {tuple(cmd)} or estimate {self.ctrl.est}")
                 cmd = RateCommand(0.0, (0.0, 0.0, 0.0)) if m.controller.output == "rate" \
@@ -363,31 +362,29 @@ class Runner:
         """TIMESYNC request (tc1 = 0, ts1 = our clock in ns); the answer gives a round trip."""
         assert self.link is not None
         ns = time.monotonic_ns()
-        self._ts_out[ns] = time.monotonic()
-        if len(self._ts_out) > 20:  # unanswered probes are forgotten
-            self._ts_out.pop(next(iter(self._ts_out)))
+        self._ts_out.append(ns)  # the oldest unanswered probe is forgotten
         self.link.send(self.link.mav.timesync_encode(0, ns))
 
     def _on_timesync(self, m: Any) -> None:
-        """An answer to one of our probes: tc1 != 0 and ts1 one of our stamps."""
+        """An answer to one of our probes (tc1 != 0, ts1 one of our stamps): a round trip,
+        and the auto horizon: the 90th percentile of the last RTT_WINDOW round trips (a
+        late setpoint hurts more than an early one), once there are 5."""
         if getattr(m, "tc1", 0) == 0 or m.ts1 not in self._ts_out:
             return
-        del self._ts_out[m.ts1]
+        self._ts_out.remove(m.ts1)
         self.rtt_s.append((time.monotonic_ns() - m.ts1) * 1e-9)
+        if len(self.rtt_s) >= 5:
+            w = sorted(self.rtt_s[-RTT_WINDOW:])
+            self._auto_horizon_s = min(w[min(len(w) - 1, int(0.9 * len(w)))], 0.2)
 
     def _horizon(self) -> float:
-        """The prediction horizon: fixed, or (auto, real time) the 90th percentile of the
-        last RTT_WINDOW round trips (a late setpoint hurts more than an early one); 0 in
-        lockstep, where a setpoint meets the very state it answers."""
+        """The prediction horizon: fixed, or auto (measured; 0 in lockstep, where a
+        setpoint meets the very state it answers)."""
         if self.latency_mode == "fixed":
-            h = self.mission.latency_s
-        elif self.latency_mode == "auto" and not self.opts.lockstep and len(self.rtt_s) >= 5:
-            w = sorted(self.rtt_s[-RTT_WINDOW:])
-            h = min(w[min(len(w) - 1, int(0.9 * len(w)))], 0.2)
-        else:
-            h = 0.0
-        self.horizon_s = h
-        return h
+            return self.mission.latency_s
+        if self.latency_mode == "auto" and not self.opts.lockstep:
+            return self._auto_horizon_s
+        return 0.0
 
     def _airborne(self, phase: str | None) -> bool:
         """Whether to predict: the model has no ground, so only in the air (the autopilot's
@@ -504,6 +501,8 @@ class Runner:
                                self.stats.thrust_clips, self.exit_reason))
             s.update(self._track_stats(rec))
         lat = sorted(self.stats.latencies_ms)
+        rtt = sorted(self.rtt_s)
+        horizons = sorted(r[-1] for r in self.rows)  # flight.csv's horizon_ms
         s.update({
             "exit_reason": self.exit_reason,
             "exit_code": self.exit_code,
@@ -522,11 +521,11 @@ class Runner:
             "thrust_clips": self.stats.thrust_clips,
             "torque_clips": self.stats.torque_clips,
             "latency_compensation": self.latency_mode,
-            "rtt_samples": len(self.rtt_s),
-            "rtt_p50_ms": _ms(_pct(sorted(self.rtt_s), 0.50)),
-            "rtt_p90_ms": _ms(_pct(sorted(self.rtt_s), 0.90)),
-            "horizon_p50_ms": _ms(_pct(sorted(self.horizons_s), 0.50)),
-            "horizon_max_ms": _ms(max(self.horizons_s) if self.horizons_s else None),
+            "rtt_samples": len(rtt),
+            "rtt_p50_ms": _ms(_pct(rtt, 0.50)),
+            "rtt_p90_ms": _ms(_pct(rtt, 0.90)),
+            "horizon_p50_ms": _pct(horizons, 0.50),
+            "horizon_max_ms": horizons[-1] if horizons else None,
             "link_counters": dict(self.link.counters) if self.link else {},
             "phases": self.machine.phase_log,
             "preflight": self.machine.preflight.to_dict(),

@@ -59,7 +59,6 @@ import random
 import select
 import signal
 import socket
-import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -80,6 +79,7 @@ from offboard.link.connection import (
     is_loopback,
     reset_parser,
 )
+from offboard.link.fastcodec import pack_frame
 from offboard.log import CsvLogWriter
 from sitl.autopilot import (
     ACCEPTED,
@@ -702,8 +702,8 @@ class SitlServer:
             if n == 200:
                 self.counters["overruns"] += 1
             self._drain_truth()
-            if until_token and self._token_us is not None and self._published_us is not None \
-                    and self._token_us >= self._published_us:
+            if until_token and self._published_us is not None \
+                    and self._answered(self._published_us):
                 return
             wait = (self.t_us + self.dt_us - target) / (speed * 1e6)
             self.poll(max(0.0, min(wait, 0.01)))
@@ -720,7 +720,7 @@ class SitlServer:
         last_pub_wall = time.monotonic()
         while not self._done():
             pub = self._published_us
-            if pub is not None and self._token_us is not None and self._token_us >= pub:
+            if pub is not None and self._answered(pub):
                 self._engaged = True
                 end = self.t_us + self._period_us()
                 while self.t_us < end:
@@ -736,7 +736,7 @@ class SitlServer:
             if spin_s and self._engaged and self._spin_for_answer(pub, spin_s):
                 continue
             self.poll(min(timeout, 0.5))
-            if self._token_us is not None and pub is not None and self._token_us >= pub:
+            if pub is not None and self._answered(pub):
                 continue
             waited = time.monotonic() - wait_start
             if not self._engaged:
@@ -752,9 +752,9 @@ class SitlServer:
     def _spin_for_answer(self, pub: int | None, spin_s: float) -> bool:
         """Poll without blocking for up to ``spin_s`` until the state ``pub`` is answered
         (see :func:`offboard.link.connection.default_busy_poll_s`)."""
-        until = time.perf_counter() + spin_s
         if pub is None:
             return False
+        until = time.perf_counter() + spin_s
         while time.perf_counter() < until and not self._stop:
             self.poll(0.0, answer_to=pub)
             if self._answered(pub):
@@ -778,8 +778,6 @@ _SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
 _ODO = mavlink.MAVLink_odometry_message
 _ODO_PACK = _ODO.unpacker.pack
 _ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
-_ODO_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
 _NAN42 = (math.nan,) * 42
 
 
@@ -812,13 +810,8 @@ def encode_odometry(seq: int, t_us: int, pos: Any, q: Any, vel_body: Any, omega:
                         vel_body[1], vel_body[2], omega[0], omega[1], omega[2], *_NAN42,
                         mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
                         mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
-    plen = len(payload)  # MAVLink 2 drops trailing zero bytes (none here: quality is 100)
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
-    frame = _ODO_HEADER.pack(253, plen, 0, 0, seq, SYSID, COMPID,
-                             mavlink.MAVLINK_MSG_ID_ODOMETRY & 0xFFFF,
-                             mavlink.MAVLINK_MSG_ID_ODOMETRY >> 16) + payload[:plen]
-    return frame + _CRC.pack(_crc16(frame[1:] + _ODO_CRC_EXTRA, 0xFFFF))
+    return pack_frame(seq, SYSID, COMPID, mavlink.MAVLINK_MSG_ID_ODOMETRY, _ODO_CRC_EXTRA,
+                      payload)
 
 
 def _param_id(raw: Any) -> str:

@@ -37,7 +37,7 @@ class LatencyPredictor:
     def record(self, t_s: float, thrust_n: float, omega_frd_rad_s: Vec3) -> None:
         """The setpoint sent for the state stamped ``t_s``."""
         self._sent.append((t_s, thrust_n, omega_frd_rad_s))
-        old = t_s - 2.0 * self.max_horizon_s
+        old = t_s - self.max_horizon_s
         while self._sent and self._sent[0][0] < old:
             self._sent.popleft()
 
@@ -48,7 +48,13 @@ class LatencyPredictor:
         if not h > 0.0 or not self._sent:
             return st
         t0 = st.t_s - h
-        segs = [x for x in self._sent if t0 <= x[0] < st.t_s]
+        segs = []
+        for x in reversed(self._sent):  # newest first; stop at the window's start
+            if x[0] < t0:
+                break
+            if x[0] < st.t_s:
+                segs.append(x)
+        segs.reverse()
         if not segs:
             segs = [self._sent[-1]]
         px, py, pz = st.pos_ned_m

@@ -83,6 +83,19 @@ def decode_odometry(data: bytes) -> FastOdometry | None:
     return m
 
 
+def pack_frame(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
+               payload: bytes) -> bytes:
+    """An unsigned MAVLink 2 frame around ``payload`` as pymavlink packs it: trailing zero
+    bytes of the payload dropped (one kept), then the header, and the CRC with
+    ``crc_extra``."""
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    frame = _HEADER.pack(253, plen, 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
+                         msg_id >> 16) + payload[:plen]
+    return frame + _CRC.pack(_crc16(frame[1:] + crc_extra, 0xFFFF))
+
+
 def encode_attitude_target(seq: int, sysid: int, compid: int, time_boot_ms: int,
                            target_system: int, target_component: int, type_mask: int,
                            q: tuple[float, float, float, float], roll_rate: float,
@@ -91,8 +104,4 @@ def encode_attitude_target(seq: int, sysid: int, compid: int, time_boot_ms: int,
     fields, with sequence number ``seq`` (the caller advances it)."""
     payload = _SAT_PACK(time_boot_ms, q[0], q[1], q[2], q[3], roll_rate, pitch_rate, yaw_rate,
                         thrust, target_system, target_component, type_mask)
-    plen = len(payload)  # MAVLink 2 drops trailing zero bytes of the payload
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
-    frame = _HEADER.pack(253, plen, 0, 0, seq, sysid, compid, 82, 0) + payload[:plen]
-    return frame + _CRC.pack(_crc16(frame[1:] + _SAT_CRC_EXTRA, 0xFFFF))
+    return pack_frame(seq, sysid, compid, 82, _SAT_CRC_EXTRA, payload)
