@@ -61,7 +61,12 @@ def euler_to_rot(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Mat3:
 def rot_to_euler(r: Mat3) -> Vec3:
     """R -> (roll, pitch, yaw) in rad, ZYX."""
     pitch = -math.asin(max(-1.0, min(1.0, r[6])))
-    return (math.atan2(r[7], r[8]), pitch, math.atan2(r[3], r[0]))
+    return (math.atan2(r[7], r[8]), pitch, yaw_of(r))
+
+
+def yaw_of(r: Mat3) -> float:
+    """Heading (ZYX yaw) of R in rad: ``atan2(R10, R00)``."""
+    return math.atan2(r[3], r[0])
 
 
 def tilt_rad(r: Mat3) -> float:

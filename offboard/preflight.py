@@ -6,7 +6,7 @@ the takeoff and landing transitions around it, the whole reference plan of
 False``, one human sentence with the numbers per reason) when:
 
 * the rigorous thrust bound (``ControllerParams.thrust_bound_rigorous_n``, see
-  ``shared/design/CONTROLLER-NOTES.md``) exceeds the vehicle's maximum thrust;
+  ``docs/controller.md``, "Thrust bounds") exceeds the vehicle's maximum thrust;
 * ``controller.delta`` is below the sampling limit with margin:
   ``delta < 1.5 * 0.69 g / f_c`` (a sampled loop that holds its command is stable
   only above ``0.69 g / f_c``, and blows up within a second below it);
@@ -25,13 +25,15 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from offboard.config import Mission
+from offboard.mission.plan import build_reference_plan
 from offboard.trajectory import derivative_maxima, from_config, max_gravity_minus_acc
 from offboard.types import Vec3
 
 __all__ = ["SAMPLING_MARGIN", "PreflightReport", "check"]
 
 SAMPLING_MARGIN = 1.5
-"""Required ratio ``delta / delta_min`` (the design notes: keep a margin of at least 1.5)."""
+"""Required ratio ``delta / delta_min`` (``docs/controller.md``, "Sampled controller, actuators
+and the rate output": keep a margin of at least 1.5)."""
 
 _SAMPLING_WHY = (
     "a controller sampling at f_c holding its command is stable only for "
@@ -184,7 +186,6 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
     plan (default: on the ground, z = 0, below the trajectory's start).
     ``n_samples``: samples over ``[0, duration_s]`` (default: 50 per second, 2000..20000).
     """
-    from offboard.mission import build_reference_plan  # mission imports this module's type
 
     p = mission.controller
     g = p.g_m_s2

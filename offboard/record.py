@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from offboard.control.backstepping import ControllerParams
+from offboard.geometry import rot_to_euler
 from offboard.trajectory import Trajectory, max_gravity_minus_acc
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
@@ -56,7 +57,7 @@ def make_row(st: VehicleState, ref_pos: tuple[float, float, float],
         st.t_s, px, py, pz, xd, yd, zd,
         math.sqrt(ex * ex + ey * ey + ez * ez),  # against the true reference
         vx, vy, vz,
-        math.atan2(r[7], r[8]), -math.asin(max(-1.0, min(1.0, r[6]))), math.atan2(r[3], r[0]),
+        *rot_to_euler(r),
         p, q, rr, cmd.thrust_n, status.thrust_bound_paper_n, status.thrust_bound_rigorous_n,
         tx, ty, tz, wx, wy, wz, status.m_hat_kg, m_true, b[0], b[1], b[2], jh[0], jh[1],
         z3[0], z3[1], status.vdot_rhs,

@@ -27,13 +27,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from offboard import mission as fsm
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController
 from offboard.control.predictor import LatencyPredictor
 from offboard.link.connection import Link, LinkError, default_busy_poll_s, mavlink
 from offboard.link.messages import RATES_ONLY_MASK, actuator_setpoint, odometry_to_state
 from offboard.log import CsvLogWriter, write_json
+from offboard.mission import fsm
+from offboard.mission.actions import RequestParam, SendCommandLong, SetParam
+from offboard.mission.observe import ObservationBuilder
+from offboard.mission.safety import check_safety
+from offboard.mission.step import Step
 from offboard.preflight import PreflightReport
 from offboard.record import (
     CSV_COLUMNS,
@@ -112,7 +116,7 @@ class Runner:
             max(mission.vehicle.thrust_max_n or 0.0, 1e-3))
         own_sysid = mission.link.sysid if mission.link.sysid is not None else \
             mission.link.target_sysid
-        self.obs = fsm.ObservationBuilder(mission.link.target_sysid, mission.link.target_compid,
+        self.obs = ObservationBuilder(mission.link.target_sysid, mission.link.target_compid,
                                           (own_sysid, mission.link.compid))
         self._last_flush = time.monotonic()
         self._last_hb = 0.0
@@ -240,7 +244,7 @@ class Runner:
             return self.state.t_s + (time.monotonic() - (self.state_rx_wall or 0.0))
         return time.monotonic() - self._wall0
 
-    def _step_machine(self, st: VehicleState | None) -> fsm.Step:
+    def _step_machine(self, st: VehicleState | None) -> Step:
         now = st.t_s if st is not None else self._clock()
         state_age = (time.monotonic() - self.state_rx_wall) if self.state_rx_wall else None
         obs = self.obs.build(now, st, state_age)
@@ -268,7 +272,7 @@ class Runner:
             self._probe_rtt()  # only while states flow: a silent link gets nothing but HB
             self._last_ts_probe = self.state_rx_wall
         if self.machine.streaming and self.obs.safety_violation is None:
-            why = fsm.check_safety(self.mission.safety, st)
+            why = check_safety(self.mission.safety, st)
             if why is not None:
                 self._trip(why)
         step = self._step_machine(st)
@@ -279,7 +283,7 @@ class Runner:
             self.link.send(self.link.mav.timesync_encode(0, stamp_us * 1000))
             self.stats.tokens_sent += 1
 
-    def _control_tick(self, st: VehicleState, dt: float, step: fsm.Step, stamp_us: int,
+    def _control_tick(self, st: VehicleState, dt: float, step: Step, stamp_us: int,
                       t_rx: float) -> None:
         assert self.link is not None
         m = self.mission
@@ -415,14 +419,14 @@ class Runner:
         assert self.link is not None
         mav = self.link.mav
         ts, tc = self.mission.link.target_sysid, self.mission.link.target_compid
-        if isinstance(a, fsm.SendCommandLong):
+        if isinstance(a, SendCommandLong):
             command, params = a.command_long()
             p = [float(x) for x in params] + [0.0] * (7 - len(params))
             self.link.send(mav.command_long_encode(ts, tc, command, a.confirmation, *p[:7]))
-        elif isinstance(a, fsm.SetParam):
+        elif isinstance(a, SetParam):
             self.link.send(mav.param_set_encode(ts, tc, a.name.encode(), float(a.value),
                                                 a.param_type))
-        elif isinstance(a, fsm.RequestParam):
+        elif isinstance(a, RequestParam):
             self.link.send(mav.param_request_read_encode(ts, tc, a.name.encode(), -1))
         else:
             raise TypeError(f"unknown action {a!r}")

@@ -709,7 +709,7 @@ def test_cut_2s_link_lost(flights: Callable[[str], Flight],
 def test_summary_of_an_abort_before_arming(tmp_path: Path) -> None:
     """A flight that ends after PRIME and before ARM (mode rejected, link lost while
     priming...) has a plan that was never scheduled; its summary must still be whole."""
-    from offboard.mission import build_reference_plan
+    from offboard.mission.plan import build_reference_plan
     from offboard.runner import Runner, RunOptions
 
     m = load_mission(DEMO_MISSION)

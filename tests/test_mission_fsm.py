@@ -16,20 +16,43 @@ from typing import Any
 import pytest
 import yaml
 
-from offboard import mission as fsm
 from offboard.config import ConfigError, load_mission
-from offboard.mission import (
-    MissionFSM,
-    Observation,
-    Outcome,
-    Phase,
+from offboard.link.protocol import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    RESULT_NAMES,
+    dialect_of,
+    is_land_like,
+    is_offboard,
+    mode_name,
+    px4_custom_mode,
+    px4_decode,
+    torque_output_unsupported,
+)
+from offboard.mission.actions import (
     RequestMessage,
     RequestParam,
     SendCommandLong,
     SendSetMode,
     SetMessageInterval,
     SetParam,
+    hold_mode,
+    land_mode,
+    offboard_mode,
 )
+from offboard.mission.fsm import MissionFSM
+from offboard.mission.observe import AutopilotVersion, Heartbeat, Observation, ObservationBuilder
+from offboard.mission.plan import GROUND_OFFSET_M, build_reference_plan
+from offboard.mission.safety import check_safety
+from offboard.mission.step import FsmOptions, Outcome, Phase, Step
 from offboard.preflight import check
 from offboard.trajectory import from_config
 from offboard.types import VehicleState
@@ -86,7 +109,7 @@ class FakeAutopilot:
     def __init__(self, dialect: str = "px4") -> None:
         self.dialect = dialect
         self.autopilot = 12 if dialect == "px4" else 3
-        self.custom_mode = fsm.px4_custom_mode(3) if dialect == "px4" else 0  # POSCTL/STABILIZE
+        self.custom_mode = px4_custom_mode(3) if dialect == "px4" else 0  # POSCTL/STABILIZE
         self.armed = False
         self.params = {"GUID_OPTIONS": 0.0}
         self.param_echo = True
@@ -96,7 +119,7 @@ class FakeAutopilot:
         self.landed_state: int | None = 1
         self.acks: list[tuple[int, int]] = []
         self.param_out: dict[str, float] = {}
-        self.version: fsm.AutopilotVersion | None = None
+        self.version: AutopilotVersion | None = None
         self.received: list[Any] = []
         self.auto_disarm_on_land = True
 
@@ -125,25 +148,25 @@ class FakeAutopilot:
         if res != 0:
             return
         p = a.params
-        if a.command == fsm.MAV_CMD_DO_SET_MODE and self.apply_mode:
-            self.custom_mode = (fsm.px4_custom_mode(int(p[1]), int(p[2])) if self.dialect == "px4"
+        if a.command == MAV_CMD_DO_SET_MODE and self.apply_mode:
+            self.custom_mode = (px4_custom_mode(int(p[1]), int(p[2])) if self.dialect == "px4"
                                 else int(p[1]))
-        elif a.command == fsm.MAV_CMD_NAV_LAND:
-            self.custom_mode = (fsm.px4_custom_mode(4, 6) if self.dialect == "px4" else 9)
-        elif a.command == fsm.MAV_CMD_COMPONENT_ARM_DISARM:
+        elif a.command == MAV_CMD_NAV_LAND:
+            self.custom_mode = (px4_custom_mode(4, 6) if self.dialect == "px4" else 9)
+        elif a.command == MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = p[0] == 1.0
             if self.armed:
                 self.landed_state = 2
-        elif a.command == fsm.MAV_CMD_REQUEST_MESSAGE and int(p[0]) == 148 and self.send_version:
-            self.version = fsm.AutopilotVersion(0x010E0000, 128)
+        elif a.command == MAV_CMD_REQUEST_MESSAGE and int(p[0]) == 148 and self.send_version:
+            self.version = AutopilotVersion(0x010E0000, 128)
 
-    def heartbeat(self) -> fsm.Heartbeat:
-        return fsm.Heartbeat(self.autopilot, 1 | (128 if self.armed else 0), self.custom_mode,
+    def heartbeat(self) -> Heartbeat:
+        return Heartbeat(self.autopilot, 1 | (128 if self.armed else 0), self.custom_mode,
                            4 if self.armed else 3)
 
     def in_land(self) -> bool:
         if self.dialect == "px4":
-            return fsm.px4_decode(self.custom_mode) == (4, 6)
+            return px4_decode(self.custom_mode) == (4, 6)
         return self.custom_mode == 9
 
 
@@ -151,7 +174,7 @@ class Flight:
     """Runs a MissionFSM against a FakeAutopilot at 50 Hz."""
 
     def __init__(self, mission: Any, report: Any, dialect: str = "px4",
-                 options: fsm.FsmOptions | None = None) -> None:
+                 options: FsmOptions | None = None) -> None:
         self.fsm = MissionFSM(mission, report, options)
         self.ap = FakeAutopilot(dialect)
         self.now = 0.0
@@ -162,13 +185,13 @@ class Flight:
         self.state_t: float | None = None
         self.interrupt = False
         self.violation: str | None = None
-        self.steps: list[fsm.Step] = []
+        self.steps: list[Step] = []
         self.actions: list[tuple[float, Any]] = []
         self.land_after_s = 0.3  # in the land mode, touch down and disarm after this
 
         self._land_t: float | None = None
 
-    def tick(self) -> fsm.Step:
+    def tick(self) -> Step:
         self.now += DT
         ap = self.ap
         if self.heartbeats:
@@ -195,7 +218,7 @@ class Flight:
             ap.handle(a)
         return step
 
-    def run(self, until: Any = None, max_s: float = 40.0) -> fsm.Step:
+    def run(self, until: Any = None, max_s: float = 40.0) -> Step:
         """Tick until ``until(step)`` (or the end); fails the test on a time-out."""
         t_end = self.now + max_s
         while self.now < t_end:
@@ -204,7 +227,7 @@ class Flight:
                 return st
         raise AssertionError(f"no end within {max_s} s; phase {self.fsm.phase}")
 
-    def until_phase(self, phase: Phase, max_s: float = 40.0) -> fsm.Step:
+    def until_phase(self, phase: Phase, max_s: float = 40.0) -> Step:
         st = self.run(lambda s: s.phase is phase, max_s)
         assert st.phase is phase, (st.phase, st.exit_reason)
         return st
@@ -222,42 +245,42 @@ class Flight:
 
 
 def offboard_cmd(dialect: str) -> SendSetMode:
-    return fsm.offboard_mode(dialect)
+    return offboard_mode(dialect)
 
 
 # --------------------------------------------------------------------------- dialect helpers
 
 
 def test_px4_custom_mode_packing_and_names() -> None:
-    assert fsm.px4_custom_mode(6) == 6 << 16
-    assert fsm.px4_custom_mode(4, 6) == (4 << 16) | (6 << 24)
+    assert px4_custom_mode(6) == 6 << 16
+    assert px4_custom_mode(4, 6) == (4 << 16) | (6 << 24)
     for main, sub in ((1, 0), (4, 3), (4, 6), (6, 0), (7, 0)):
-        assert fsm.px4_decode(fsm.px4_custom_mode(main, sub)) == (main, sub)
-    assert fsm.mode_name(12, fsm.px4_custom_mode(6)) == "OFFBOARD"
-    assert fsm.mode_name("px4", fsm.px4_custom_mode(4, 6)) == "AUTO.LAND"
-    assert fsm.mode_name(12, fsm.px4_custom_mode(4, 3)) == "AUTO.LOITER"
-    assert fsm.mode_name(12, fsm.px4_custom_mode(3)) == "POSCTL"
-    assert fsm.mode_name(3, 20) == "GUIDED_NOGPS"
-    assert fsm.mode_name(3, 9) == "LAND" and fsm.mode_name(3, 16) == "POSHOLD"
-    assert fsm.mode_name(3, 99) == "MODE99"
-    assert fsm.is_offboard(12, fsm.px4_custom_mode(6))
-    assert not fsm.is_offboard(12, fsm.px4_custom_mode(3))
-    assert fsm.is_offboard(3, 20) and fsm.is_offboard(3, 4) and not fsm.is_offboard(3, 5)
-    assert not fsm.is_offboard(8, 6 << 16)  # not an autopilot we know
-    assert fsm.is_land_like(12, fsm.px4_custom_mode(4, 5)) and fsm.is_land_like(3, 6)
-    assert not fsm.is_land_like(12, fsm.px4_custom_mode(4, 3))
-    assert fsm.dialect_of(12) == "px4" and fsm.dialect_of(3) == "ardupilot"
-    assert fsm.dialect_of(0) is None
+        assert px4_decode(px4_custom_mode(main, sub)) == (main, sub)
+    assert mode_name(12, px4_custom_mode(6)) == "OFFBOARD"
+    assert mode_name("px4", px4_custom_mode(4, 6)) == "AUTO.LAND"
+    assert mode_name(12, px4_custom_mode(4, 3)) == "AUTO.LOITER"
+    assert mode_name(12, px4_custom_mode(3)) == "POSCTL"
+    assert mode_name(3, 20) == "GUIDED_NOGPS"
+    assert mode_name(3, 9) == "LAND" and mode_name(3, 16) == "POSHOLD"
+    assert mode_name(3, 99) == "MODE99"
+    assert is_offboard(12, px4_custom_mode(6))
+    assert not is_offboard(12, px4_custom_mode(3))
+    assert is_offboard(3, 20) and is_offboard(3, 4) and not is_offboard(3, 5)
+    assert not is_offboard(8, 6 << 16)  # not an autopilot we know
+    assert is_land_like(12, px4_custom_mode(4, 5)) and is_land_like(3, 6)
+    assert not is_land_like(12, px4_custom_mode(4, 3))
+    assert dialect_of(12) == "px4" and dialect_of(3) == "ardupilot"
+    assert dialect_of(0) is None
 
 
 def test_mode_actions_are_command_longs() -> None:
-    px4 = fsm.offboard_mode("px4")
+    px4 = offboard_mode("px4")
     assert isinstance(px4, SendCommandLong)
     assert px4.command_long() == (176, (1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     assert px4.custom_mode == 6 << 16
-    assert fsm.land_mode("px4").params[:3] == (1.0, 4.0, 6.0)
-    assert fsm.offboard_mode("ardupilot").params[:3] == (1.0, 20.0, 0.0)
-    assert fsm.land_mode("ardupilot").params[:3] == (1.0, 9.0, 0.0)
+    assert land_mode("px4").params[:3] == (1.0, 4.0, 6.0)
+    assert offboard_mode("ardupilot").params[:3] == (1.0, 20.0, 0.0)
+    assert land_mode("ardupilot").params[:3] == (1.0, 9.0, 0.0)
     assert RequestMessage(148).command_long() == (512, (148.0, 0, 0, 0, 0, 0, 0))
     assert SetMessageInterval(32, 4000).command_long() == (511, (32.0, 4000.0, 0, 0, 0, 0, 0))
 
@@ -287,7 +310,7 @@ def test_full_flight(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     assert f.sent(RequestMessage)[0].msg_id == 148
     assert f.fsm.autopilot_version is not None
     modes = [a for a in f.sent(SendSetMode)]
-    assert modes[0] == offboard_cmd(dialect) and modes[-1] == fsm.land_mode(dialect)
+    assert modes[0] == offboard_cmd(dialect) and modes[-1] == land_mode(dialect)
     arm = f.sent(command=400)
     assert len(arm) == 1 and arm[0].params[0] == 1.0
     # Setpoints stream from PRIME until the land mode is in effect, never before or after.
@@ -364,7 +387,7 @@ def test_detect_proceeds_without_autopilot_version(tmp_path: Path, ok_report: An
 
 def test_detect_unsupported_ack_moves_on_at_once(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
-    f.ap.answers[512] = fsm.MAV_RESULT_UNSUPPORTED
+    f.ap.answers[512] = MAV_RESULT_UNSUPPORTED
     f.until_phase(Phase.REQUEST_STREAMS)
     assert len(f.sent(RequestMessage)) == 1 and f.now < 0.2
 
@@ -383,7 +406,7 @@ def test_unknown_autopilot_is_refused_unless_forced(tmp_path: Path, ok_report: A
 
 def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
-    f.ap.answers[511] = fsm.MAV_RESULT_DENIED
+    f.ap.answers[511] = MAV_RESULT_DENIED
     f.until_phase(Phase.PRIME)
     warn = [e for s in f.steps for e in s.events if "SET_MESSAGE_INTERVAL" in e]
     assert len(warn) == 7 and all("DENIED" in w for w in warn)
@@ -480,8 +503,8 @@ def test_param_set_answered_with_the_old_value(tmp_path: Path, ok_report: Any) -
 def test_mode_retried_after_temporary_rejection(tmp_path: Path, ok_report: Any,
                                                 dialect: str) -> None:
     f = Flight(make_mission(tmp_path), ok_report, dialect)
-    f.ap.answers[176] = [fsm.MAV_RESULT_TEMPORARILY_REJECTED, fsm.MAV_RESULT_TEMPORARILY_REJECTED,
-                         fsm.MAV_RESULT_ACCEPTED]
+    f.ap.answers[176] = [MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_TEMPORARILY_REJECTED,
+                         MAV_RESULT_ACCEPTED]
     f.until_phase(Phase.ARM)
     times = f.sent_times(176)
     assert len(times) == 3
@@ -489,16 +512,16 @@ def test_mode_retried_after_temporary_rejection(tmp_path: Path, ok_report: Any,
 
 
 @pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
-@pytest.mark.parametrize("result", [fsm.MAV_RESULT_DENIED, fsm.MAV_RESULT_FAILED,
-                                    fsm.MAV_RESULT_UNSUPPORTED])
+@pytest.mark.parametrize("result", [MAV_RESULT_DENIED, MAV_RESULT_FAILED,
+                                    MAV_RESULT_UNSUPPORTED])
 def test_mode_rejected_names_the_result(tmp_path: Path, ok_report: Any, dialect: str,
                                         result: int) -> None:
     f = Flight(make_mission(tmp_path), ok_report, dialect)
     f.ap.answers[176] = result
     st = f.run(max_s=20)
     assert st.exit_code == 1 and st.outcome is Outcome.MODE_REJECTED
-    assert fsm.RESULT_NAMES[result] in st.exit_reason
-    assert fsm.offboard_mode(dialect).name in st.exit_reason
+    assert RESULT_NAMES[result] in st.exit_reason
+    assert offboard_mode(dialect).name in st.exit_reason
     assert not f.sent(command=400)
     assert not st.stream_setpoints
     assert [s.phase for s in f.steps if s.stream_setpoints][-1] is Phase.SET_MODE
@@ -524,12 +547,12 @@ def test_mode_accepted_but_not_in_effect(tmp_path: Path, ok_report: Any) -> None
 
 def test_mode_in_progress_waits_without_resending(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
-    f.ap.answers[176] = fsm.MAV_RESULT_IN_PROGRESS
+    f.ap.answers[176] = MAV_RESULT_IN_PROGRESS
     f.until_phase(Phase.SET_MODE)
     for _ in range(int(3.0 / DT)):
         f.tick()
     assert len(f.sent(SendSetMode)) == 1 and f.fsm.phase is Phase.SET_MODE
-    f.ap.custom_mode = fsm.px4_custom_mode(6)  # the change lands without a final ack
+    f.ap.custom_mode = px4_custom_mode(6)  # the change lands without a final ack
     f.tick()
     assert f.fsm.phase is Phase.ARM
 
@@ -537,12 +560,12 @@ def test_mode_in_progress_waits_without_resending(tmp_path: Path, ok_report: Any
 @pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
 def test_arm_rejected(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     f = Flight(make_mission(tmp_path), ok_report, dialect)
-    f.ap.answers[400] = fsm.MAV_RESULT_DENIED
+    f.ap.answers[400] = MAV_RESULT_DENIED
     st = f.run(max_s=20)
     assert st.exit_code == 1 and st.outcome is Outcome.ARM_REJECTED
     assert st.exit_reason.startswith("arm rejected") and "DENIED" in st.exit_reason
     assert not st.stream_setpoints and not f.sent(command=21)
-    assert [a for a in f.sent(SendSetMode)] == [fsm.offboard_mode(dialect)]  # no land on the ground
+    assert [a for a in f.sent(SendSetMode)] == [offboard_mode(dialect)]  # no land on the ground
 
 
 # --------------------------------------------------------------------------- interrupts
@@ -555,7 +578,7 @@ def test_interrupt_in_flight_lands(tmp_path: Path, ok_report: Any, dialect: str)
     f.interrupt = True
     st = f.tick()
     assert st.phase is Phase.LAND and st.stream_setpoints  # still flying until LAND holds
-    assert fsm.land_mode(dialect) in st.actions
+    assert land_mode(dialect) in st.actions
     st = f.run()
     assert st.exit_code == 130 and st.outcome is Outcome.INTERRUPTED
     assert "interrupted" in st.exit_reason
@@ -598,7 +621,7 @@ def test_link_lost_in_flight(tmp_path: Path, ok_report: Any, dialect: str) -> No
     assert "link lost" in st.exit_reason and m.link.url in st.exit_reason
     assert 1.0 < f.now - t_lost <= 1.0 + 2 * DT
     assert not st.stream_setpoints
-    assert fsm.land_mode(dialect) in st.actions  # one best-effort land request
+    assert land_mode(dialect) in st.actions  # one best-effort land request
     if dialect == "ardupilot":
         assert "GUID_OPTIONS not restored" in st.exit_reason
 
@@ -628,7 +651,7 @@ def test_states_keep_the_link_alive_without_heartbeats(tmp_path: Path, ok_report
 # --------------------------------------------------------------------------- offboard lost
 
 
-@pytest.mark.parametrize(("dialect", "other"), [("px4", fsm.px4_custom_mode(3)), ("ardupilot", 5)])
+@pytest.mark.parametrize(("dialect", "other"), [("px4", px4_custom_mode(3)), ("ardupilot", 5)])
 def test_offboard_lost_stops_streaming(tmp_path: Path, ok_report: Any, dialect: str,
                                        other: int) -> None:
     f = Flight(make_mission(tmp_path), ok_report, dialect)
@@ -639,11 +662,11 @@ def test_offboard_lost_stops_streaming(tmp_path: Path, ok_report: Any, dialect: 
     assert not st.stream_setpoints
     st = f.run(max_s=5)
     assert st.exit_code == 1 and st.outcome is Outcome.OFFBOARD_LOST
-    assert fsm.mode_name(dialect, other) in st.exit_reason and "not re-entering" in st.exit_reason
+    assert mode_name(dialect, other) in st.exit_reason and "not re-entering" in st.exit_reason
     assert len(f.sent(SendSetMode)) == n_modes  # neither re-entered nor landed by us
 
 
-@pytest.mark.parametrize(("dialect", "other"), [("px4", fsm.px4_custom_mode(3)), ("ardupilot", 5)])
+@pytest.mark.parametrize(("dialect", "other"), [("px4", px4_custom_mode(3)), ("ardupilot", 5)])
 def test_offboard_lost_reentered_when_allowed(tmp_path: Path, ok_report: Any, dialect: str,
                                               other: int) -> None:
     f = Flight(make_mission(tmp_path, {"safety": {"reenter_offboard": True}}), ok_report,
@@ -665,7 +688,7 @@ def test_offboard_lost_reentered_when_allowed(tmp_path: Path, ok_report: Any, di
 def test_no_reentry_into_an_autopilot_land(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path, {"safety": {"reenter_offboard": True}}), ok_report)
     f.until_phase(Phase.TRACK)
-    f.ap.custom_mode = fsm.px4_custom_mode(4, 6)  # a failsafe land
+    f.ap.custom_mode = px4_custom_mode(4, 6)  # a failsafe land
     st = f.run(max_s=5)
     assert st.outcome is Outcome.OFFBOARD_LOST and "land/RTL failsafe" in st.exit_reason
 
@@ -674,7 +697,7 @@ def test_offboard_lost_before_arming(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
     f.ap.answers[400] = None  # arm never answered
     f.until_phase(Phase.ARM)
-    f.ap.custom_mode = fsm.px4_custom_mode(3)
+    f.ap.custom_mode = px4_custom_mode(3)
     st = f.run(max_s=5)
     assert st.outcome is Outcome.OFFBOARD_LOST and "before arming" in st.exit_reason
 
@@ -688,7 +711,7 @@ def test_safety_land(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     f.until_phase(Phase.TRACK)
     f.violation = "geofence: z = -6.00 m above the cylinder top min_z_m = -5"
     st = f.tick()
-    assert st.phase is Phase.LAND and fsm.land_mode(dialect) in st.actions
+    assert st.phase is Phase.LAND and land_mode(dialect) in st.actions
     st = f.run()
     assert st.exit_code == 1 and st.outcome is Outcome.SAFETY and "geofence" in st.exit_reason
 
@@ -699,20 +722,20 @@ def test_safety_hold(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     f.until_phase(Phase.TRACK)
     f.violation = "tilt 70.0 deg > safety.max_tilt_deg = 60"
     st = f.tick()
-    assert st.phase is Phase.HOLD and fsm.hold_mode(dialect) in st.actions
+    assert st.phase is Phase.HOLD and hold_mode(dialect) in st.actions
     st = f.run(max_s=5)
-    assert st.outcome is Outcome.SAFETY and fsm.hold_mode(dialect).name in st.exit_reason
+    assert st.outcome is Outcome.SAFETY and hold_mode(dialect).name in st.exit_reason
     assert f.ap.armed  # left holding, in the air
 
 
 def test_safety_hold_rejected_falls_back_to_land(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path, {"safety": {"action": "hold"}}), ok_report)
     f.until_phase(Phase.TRACK)
-    f.ap.answers[176] = [fsm.MAV_RESULT_DENIED, fsm.MAV_RESULT_ACCEPTED]
+    f.ap.answers[176] = [MAV_RESULT_DENIED, MAV_RESULT_ACCEPTED]
     f.violation = "speed 12 m/s"
     st = f.run()
     assert st.outcome is Outcome.SAFETY and Phase.LAND in f.phases()
-    assert f.sent(SendSetMode)[-1] == fsm.land_mode("px4")
+    assert f.sent(SendSetMode)[-1] == land_mode("px4")
 
 
 def test_safety_stop_kills(tmp_path: Path, ok_report: Any) -> None:
@@ -757,7 +780,7 @@ def test_safety_before_takeoff_aborts(tmp_path: Path, ok_report: Any) -> None:
 def test_land_mode_rejected_uses_nav_land(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
     f.until_phase(Phase.DESCEND)
-    f.ap.answers[176] = fsm.MAV_RESULT_DENIED
+    f.ap.answers[176] = MAV_RESULT_DENIED
     st = f.run()
     assert st.exit_code == 0, st.exit_reason
     land = f.sent(command=21)
@@ -767,8 +790,8 @@ def test_land_mode_rejected_uses_nav_land(tmp_path: Path, ok_report: Any) -> Non
 def test_land_rejected_both_ways(tmp_path: Path, ok_report: Any) -> None:
     f = Flight(make_mission(tmp_path), ok_report)
     f.until_phase(Phase.DESCEND)
-    f.ap.answers[176] = fsm.MAV_RESULT_DENIED
-    f.ap.answers[21] = fsm.MAV_RESULT_UNSUPPORTED
+    f.ap.answers[176] = MAV_RESULT_DENIED
+    f.ap.answers[21] = MAV_RESULT_UNSUPPORTED
     st = f.run()
     assert st.exit_code == 1 and st.outcome is Outcome.LAND_REJECTED
     assert "DENIED" in st.exit_reason and "UNSUPPORTED" in st.exit_reason
@@ -776,7 +799,7 @@ def test_land_rejected_both_ways(tmp_path: Path, ok_report: Any) -> None:
 
 
 def test_not_disarmed_times_out(tmp_path: Path, ok_report: Any) -> None:
-    f = Flight(make_mission(tmp_path), ok_report, options=fsm.FsmOptions(disarm_timeout_s=2.0))
+    f = Flight(make_mission(tmp_path), ok_report, options=FsmOptions(disarm_timeout_s=2.0))
     f.ap.auto_disarm_on_land = False
     st = f.run()
     assert st.exit_code == 1 and st.outcome is Outcome.NOT_DISARMED
@@ -794,15 +817,15 @@ def test_app_lands_itself_without_autopilot_land(tmp_path: Path, ok_report: Any)
     assert st.exit_code == 0, st.exit_reason
     disarm = f.sent(command=400)[-1]
     assert disarm.params[:2] == (0.0, 0.0)
-    assert [a for a in f.sent(SendSetMode)] == [fsm.offboard_mode("px4")]  # no land mode
+    assert [a for a in f.sent(SendSetMode)] == [offboard_mode("px4")]  # no land mode
 
 
 def test_touchdown_timeout_hands_over(tmp_path: Path, ok_report: Any) -> None:
     m = make_mission(tmp_path, {"landing": {"autopilot_land": False}})
-    f = Flight(m, ok_report, options=fsm.FsmOptions(touchdown_timeout_s=1.0))
+    f = Flight(m, ok_report, options=FsmOptions(touchdown_timeout_s=1.0))
     f.until_phase(Phase.TOUCHDOWN)
     st = f.run()
-    assert st.exit_code == 0 and fsm.land_mode("px4") in f.sent(SendSetMode)
+    assert st.exit_code == 0 and land_mode("px4") in f.sent(SendSetMode)
 
 
 # --------------------------------------------------------------------------- reference plan
@@ -811,7 +834,7 @@ def test_touchdown_timeout_hands_over(tmp_path: Path, ok_report: Any) -> None:
 def _plan(tmp_path: Path, edits: dict | None = None, t0: float = 100.0) -> Any:
     m = make_mission(tmp_path, _merge({"duration_s": 20.0, "takeoff": {"duration_s": 4.0},
                                        "landing": {"duration_s": 4.0}}, edits or {}))
-    return m, fsm.build_reference_plan(m, (0.5, -0.3, 0.0), t0)
+    return m, build_reference_plan(m, (0.5, -0.3, 0.0), t0)
 
 
 def _derivs(r: Any) -> list[tuple[float, float, float]]:
@@ -824,7 +847,7 @@ def test_plan_boundaries_and_end_points(tmp_path: Path) -> None:
     assert plan.t_descend_s == pytest.approx(124.5) and plan.t_end_s == pytest.approx(128.5)
     traj = from_config(m.trajectory)
     start = plan.update(90.0)
-    assert start.pos_ned_m == pytest.approx((0.5, -0.3, fsm.GROUND_OFFSET_M))
+    assert start.pos_ned_m == pytest.approx((0.5, -0.3, GROUND_OFFSET_M))
     assert all(v == 0.0 for d in _derivs(start)[1:] for v in d)
     for t_plan, t_traj in ((plan.t_track_s, 0.0), (plan.t_descend_s, m.duration_s),
                            (plan.t_track_s + 7.3, 7.3)):
@@ -877,20 +900,20 @@ def test_plan_derivatives_match_finite_differences(tmp_path: Path) -> None:
 
 def test_unscheduled_plan_holds_the_start_and_scheduling_does_not_jump(tmp_path: Path) -> None:
     m, _ = _plan(tmp_path)
-    plan = fsm.build_reference_plan(m, (0.5, -0.3, 0.0))
+    plan = build_reference_plan(m, (0.5, -0.3, 0.0))
     assert not plan.scheduled and plan.phase_at(1e9) == "hold_start"
     for t in (0.0, 50.0, 1e6):
         assert plan.update(t).pos_ned_m == plan.start.pos_ned_m
     later = plan.at(200.0)
     assert later.update(199.99) == plan.update(199.99)
     assert later.update(200.0 + 1e-9).pos_ned_m == pytest.approx(plan.start.pos_ned_m, abs=1e-9)
-    assert later.trajectory is later and later.duration_s == pytest.approx(later.t_end_s)
+    assert later.duration_s == pytest.approx(later.t_end_s)
 
 
 def test_plan_without_hold_and_with_own_touchdown(tmp_path: Path) -> None:
     _, plan = _plan(tmp_path, {"takeoff": {"hold_s": 0.0}, "landing": {"autopilot_land": False}})
     assert plan.t_takeoff_s == plan.t0_s
-    assert plan.end.pos_ned_m == pytest.approx((0.5, -0.3, fsm.GROUND_OFFSET_M))
+    assert plan.end.pos_ned_m == pytest.approx((0.5, -0.3, GROUND_OFFSET_M))
     eps = 1e-7
     a, b = plan.update(plan.t0_s - eps), plan.update(plan.t0_s + eps)
     assert max(abs(x - y) for x, y in zip(a.pos_ned_m, b.pos_ned_m)) < 1e-9
@@ -919,16 +942,16 @@ def test_check_safety(tmp_path: Path) -> None:
     m = make_mission(tmp_path, {"safety": {"geofence": {"kind": "cylinder", "radius_m": 3.0,
                                                         "min_z_m": -4.0, "max_z_m": 0.5}}})
     s = m.safety
-    assert fsm.check_safety(s, _state()) is None
-    assert "tilt 61.0 deg" in fsm.check_safety(s, _state(tilt=math.radians(61)))
-    assert "speed" in fsm.check_safety(s, _state(vel=(8.0, 7.0, 0.0)))
-    assert "body rate" in fsm.check_safety(s, _state(omega=(0.0, 11.0, 0.0)))
-    assert "cylinder axis" in fsm.check_safety(s, _state(pos=(2.5, 2.5, -1.0)))
-    assert "cylinder top" in fsm.check_safety(s, _state(pos=(0.0, 0.0, -4.5)))
+    assert check_safety(s, _state()) is None
+    assert "tilt 61.0 deg" in check_safety(s, _state(tilt=math.radians(61)))
+    assert "speed" in check_safety(s, _state(vel=(8.0, 7.0, 0.0)))
+    assert "body rate" in check_safety(s, _state(omega=(0.0, 11.0, 0.0)))
+    assert "cylinder axis" in check_safety(s, _state(pos=(2.5, 2.5, -1.0)))
+    assert "cylinder top" in check_safety(s, _state(pos=(0.0, 0.0, -4.5)))
     box = make_mission(tmp_path, {"safety": {"geofence": {
         "kind": "box", "min_ned_m": [-1, -1, -3], "max_ned_m": [1, 1, 0.5]}}}).safety
-    assert fsm.check_safety(box, _state(pos=(0.5, 0.5, -2.0))) is None
-    assert "y = 1.50 m outside the box" in fsm.check_safety(box, _state(pos=(0.0, 1.5, -2.0)))
+    assert check_safety(box, _state(pos=(0.5, 0.5, -2.0))) is None
+    assert "y = 1.50 m outside the box" in check_safety(box, _state(pos=(0.0, 1.5, -2.0)))
 
 
 class _Msg:
@@ -947,7 +970,7 @@ class _Msg:
 
 
 def test_observation_builder() -> None:
-    b = fsm.ObservationBuilder(1, 1)
+    b = ObservationBuilder(1, 1)
     hb = dict(autopilot=12, base_mode=129, custom_mode=6 << 16, system_status=4, type=2)
     assert b.observe(_Msg("HEARTBEAT", **hb), 1.0)
     assert not b.observe(_Msg("HEARTBEAT", src=(1, 190), **hb), 1.1)  # another component
@@ -961,7 +984,7 @@ def test_observation_builder() -> None:
     o = b.build(2.0, _state(), 0.25)
     assert o.heartbeat is not None and o.heartbeat.armed and o.heartbeat_rx_s == 1.0
     assert o.acks == ((176, 0),) and o.param_values == {"GUID_OPTIONS": 8.0}
-    assert o.landed_state == 1 and o.autopilot_version == fsm.AutopilotVersion(7, 128)
+    assert o.landed_state == 1 and o.autopilot_version == AutopilotVersion(7, 128)
     assert o.state_time_s == 5.0 and o.state_rx_s == 1.75 and o.pos_ned_m == (0.0, 0.0, -1.0)
     assert o.is_armed() and o.interrupt_requested and o.yaw_rad == pytest.approx(0.0)
     o2 = b.build(2.1)
@@ -1043,16 +1066,16 @@ def test_bad_flight_keys(tmp_path: Path, edits: dict, key: str, why: str) -> Non
 def test_torque_output_refused_where_unsupported(dialect: str, version: int,
                                                   refused: bool) -> None:
     """SET_ACTUATOR_CONTROL_TARGET: gone in PX4 1.14, never in ArduPilot."""
-    why = fsm.torque_output_unsupported("torque", dialect, fsm.AutopilotVersion(version, 0))
+    why = torque_output_unsupported("torque", dialect, version)
     assert (why is not None) == refused
     if refused:
         assert "controller.output: rate" in why
-    assert fsm.torque_output_unsupported("rate", dialect, fsm.AutopilotVersion(version, 0)) is None
+    assert torque_output_unsupported("rate", dialect, version) is None
 
 
 def test_acks_for_somebody_else_are_ignored() -> None:
     """A COMMAND_ACK addressed to another system (a rogue's command) is not ours."""
-    b = fsm.ObservationBuilder(1, 1, own_ids=(1, 191))
+    b = ObservationBuilder(1, 1, own_ids=(1, 191))
     assert not b.observe(_Msg("COMMAND_ACK", command=400, result=0, target_system=66,
                               target_component=1), 1.0)
     assert b.observe(_Msg("COMMAND_ACK", command=400, result=0, target_system=1,

@@ -1,6 +1,11 @@
-"""The flight state machine, the reference plan around the trajectory, and the dialects.
+"""The flight state machine.
 
-Pure: no sockets, no clock, no pymavlink. The runner owns the link and the clock;
+One cohesive machine (about 650 lines): every phase handler shares the retry, timeout and
+failure bookkeeping below, so it stays in one file; its records are in
+:mod:`offboard.mission.step`, its inputs in :mod:`offboard.mission.observe`, its outputs
+in :mod:`offboard.mission.actions`, the plan in :mod:`offboard.mission.plan`.
+
+Pure: no sockets, no clock. The runner owns the link and the clock;
 once per loop iteration it gathers what it has observed into an
 :class:`Observation` and calls :meth:`MissionFSM.step`, which returns a
 :class:`Step`: the actions to send now, whether to stream setpoints, which
@@ -82,709 +87,60 @@ as done when the heartbeat shows them (an ACCEPTED ack alone waits for that up t
 ``confirm_timeout_s``).
 """
 
+
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from enum import Enum
-from typing import TYPE_CHECKING, NamedTuple
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
-from offboard.trajectory import Hover, Sequence, Transition, from_config
-from offboard.types import Reference, Vec3, VehicleState
+from offboard.link.protocol import (
+    GUID_OPTIONS,
+    GUID_OPTIONS_THRUST_AS_THRUST,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_LANDING,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MSG_AUTOPILOT_VERSION,
+    RESULT_NAMES,
+    Dialect,
+    dialect_of,
+    is_hold,
+    is_land,
+    is_land_like,
+    is_offboard,
+    mode_name,
+    torque_output_unsupported,
+)
+from offboard.mission.actions import (
+    NAV_LAND,
+    Action,
+    RequestMessage,
+    RequestParam,
+    SetMessageInterval,
+    SetParam,
+    arm_command,
+    hold_mode,
+    land_mode,
+    offboard_mode,
+)
+from offboard.mission.observe import AutopilotVersion, Observation
+from offboard.mission.plan import ReferencePlan, build_reference_plan
+from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
 
 if TYPE_CHECKING:
-    from offboard.config import Mission, SafetyConfig
+    from offboard.config import Mission
     from offboard.preflight import PreflightReport
-
-# --------------------------------------------------------------------------- MAVLink numbers
-
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-ARM_FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM: force (disarm in the air)
-
-MSG_ATTITUDE_QUATERNION = 31
-MSG_LOCAL_POSITION_NED = 32
-MSG_AUTOPILOT_VERSION = 148
-MSG_EXTENDED_SYS_STATE = 245
-MSG_ODOMETRY = 331
-
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
-MAV_RESULT_CANCELLED = 6
-RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
-                4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY",
-                8: "COMMAND_INT_ONLY", 9: "COMMAND_UNSUPPORTED_MAV_FRAME"}
-
-MAV_LANDED_STATE_UNDEFINED = 0
-MAV_LANDED_STATE_ON_GROUND = 1
-MAV_LANDED_STATE_IN_AIR = 2
-MAV_LANDED_STATE_TAKEOFF = 3
-MAV_LANDED_STATE_LANDING = 4
-
-MAV_PARAM_TYPE_INT32 = 6
-GUID_OPTIONS = "GUID_OPTIONS"
-GUID_OPTIONS_THRUST_AS_THRUST = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
-
-# --------------------------------------------------------------------------- dialects
-
-PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-                  7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}
-PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
-                      8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
-PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
-PX4_AUTO_LOITER, PX4_AUTO_RTL, PX4_AUTO_LAND = 3, 5, 6
-
-COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
-                6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
-                15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB",
-                20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
-                25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
-COPTER_GUIDED, COPTER_LOITER, COPTER_LAND, COPTER_GUIDED_NOGPS = 4, 5, 9, 20
-_COPTER_LAND_LIKE = frozenset({6, 9, 21, 27})  # RTL, LAND, SMART_RTL, AUTO_RTL
-
-Dialect = str  # "px4" | "ardupilot"
-
-
-def dialect_of(autopilot: int | str) -> Dialect | None:
-    """``"px4"`` / ``"ardupilot"`` from a MAV_AUTOPILOT number or a name; None if neither."""
-    if isinstance(autopilot, str):
-        return autopilot if autopilot in ("px4", "ardupilot") else None
-    if autopilot == MAV_AUTOPILOT_PX4:
-        return "px4"
-    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return "ardupilot"
-    return None
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    """PX4's HEARTBEAT.custom_mode: ``main << 16 | sub << 24``."""
-    return ((main & 0xFF) << 16) | ((sub & 0xFF) << 24)
-
-
-def px4_decode(custom_mode: int) -> tuple[int, int]:
-    """(main, sub) of a PX4 custom_mode."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-
-
-def mode_name(autopilot: int | str, custom_mode: int) -> str:
-    """Human name of a mode: ``OFFBOARD``, ``AUTO.LAND``, ``GUIDED_NOGPS``, ``mode 42``..."""
-    d = dialect_of(autopilot)
-    if d == "px4":
-        main, sub = px4_decode(custom_mode)
-        name = PX4_MAIN_MODES.get(main, f"MAIN{main}")
-        if main == PX4_MAIN_AUTO:
-            return f"{name}.{PX4_AUTO_SUB_MODES.get(sub, f'SUB{sub}')}"
-        return name
-    if d == "ardupilot":
-        return COPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
-    return f"custom mode {custom_mode}"
-
-
-def is_offboard(autopilot: int | str, custom_mode: int) -> bool:
-    """Whether the mode takes our setpoints: PX4 OFFBOARD, ArduCopter GUIDED / GUIDED_NOGPS."""
-    d = dialect_of(autopilot)
-    if d == "px4":
-        return px4_decode(custom_mode)[0] == PX4_MAIN_OFFBOARD
-    if d == "ardupilot":
-        return custom_mode in (COPTER_GUIDED, COPTER_GUIDED_NOGPS)
-    return False
-
-
-def is_land_like(autopilot: int | str, custom_mode: int) -> bool:
-    """Land or return-to-launch modes (an autopilot failsafe we must not fight)."""
-    d = dialect_of(autopilot)
-    if d == "px4":
-        main, sub = px4_decode(custom_mode)
-        return main == PX4_MAIN_AUTO and sub in (PX4_AUTO_RTL, PX4_AUTO_LAND)
-    if d == "ardupilot":
-        return custom_mode in _COPTER_LAND_LIKE
-    return False
-
-
-def _is_land(d: Dialect, custom_mode: int) -> bool:
-    if d == "px4":
-        return px4_decode(custom_mode) == (PX4_MAIN_AUTO, PX4_AUTO_LAND)
-    return custom_mode == COPTER_LAND
-
-
-def _is_hold(d: Dialect, custom_mode: int) -> bool:
-    if d == "px4":
-        return px4_decode(custom_mode) == (PX4_MAIN_AUTO, PX4_AUTO_LOITER)
-    return custom_mode == COPTER_LOITER
-
-
-# --------------------------------------------------------------------------- actions
-
-_NAN = float("nan")
-Params7 = tuple[float, float, float, float, float, float, float]
-
-
-_ZEROS7: Params7 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class SendCommandLong:
-    """A COMMAND_LONG to the target autopilot (``confirmation`` as sent: 0)."""
-
-    command: int
-    params: Params7 = _ZEROS7
-    label: str = ""
-    confirmation: int = 0
-
-    def command_long(self) -> tuple[int, Params7]:
-        """(command, params) of the COMMAND_LONG to send."""
-        return self.command, self.params
-
-
-@dataclass(frozen=True, init=False)
-class SendSetMode(SendCommandLong):
-    """MAV_CMD_DO_SET_MODE: params PX4 (1, main, sub), ArduPilot (1, mode number, 0).
-
-    A :class:`SendCommandLong` like the others; ``custom_mode`` is the packed
-    HEARTBEAT value, should a runner prefer the legacy SET_MODE message.
-    """
-
-    name: str = ""
-    custom_main_mode: int = 0
-    custom_sub_mode: int = 0
-    base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    custom_mode: int = 0
-
-    def __init__(self, name: str, custom_main_mode: int, custom_sub_mode: int = 0,
-                 base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                 custom_mode: int = 0) -> None:
-        for k, v in (("name", name), ("custom_main_mode", custom_main_mode),
-                     ("custom_sub_mode", custom_sub_mode), ("base_mode", base_mode),
-                     ("custom_mode", custom_mode)):
-            object.__setattr__(self, k, v)
-        SendCommandLong.__init__(
-            self, MAV_CMD_DO_SET_MODE,
-            (float(base_mode), float(custom_main_mode), float(custom_sub_mode),
-             0.0, 0.0, 0.0, 0.0), f"mode {name}")
-
-
-@dataclass(frozen=True, init=False)
-class RequestMessage(SendCommandLong):
-    """MAV_CMD_REQUEST_MESSAGE (512), param1 = msg_id."""
-
-    msg_id: int = 0
-
-    def __init__(self, msg_id: int) -> None:
-        object.__setattr__(self, "msg_id", msg_id)
-        SendCommandLong.__init__(self, MAV_CMD_REQUEST_MESSAGE,
-                                 (float(msg_id), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-                                 f"request message {msg_id}")
-
-
-@dataclass(frozen=True, init=False)
-class SetMessageInterval(SendCommandLong):
-    """MAV_CMD_SET_MESSAGE_INTERVAL (511), param1 = msg_id, param2 = interval in us."""
-
-    msg_id: int = 0
-    interval_us: int = 0
-
-    def __init__(self, msg_id: int, interval_us: int) -> None:
-        object.__setattr__(self, "msg_id", msg_id)
-        object.__setattr__(self, "interval_us", interval_us)
-        SendCommandLong.__init__(self, MAV_CMD_SET_MESSAGE_INTERVAL,
-                                 (float(msg_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0),
-                                 f"message {msg_id} every {interval_us} us")
-
-
-@dataclass(frozen=True)
-class SetParam:
-    """PARAM_SET; the autopilot answers with a PARAM_VALUE echo."""
-
-    name: str
-    value: float
-    param_type: int = MAV_PARAM_TYPE_INT32
-
-
-@dataclass(frozen=True)
-class RequestParam:
-    """PARAM_REQUEST_READ by name (param_index = -1)."""
-
-    name: str
-
-
-Action = SendCommandLong | SetParam | RequestParam
-"""Everything the machine asks for. SendSetMode, RequestMessage and SetMessageInterval
-are SendCommandLongs: a runner sends every command the same way."""
-
-
-def offboard_mode(d: Dialect) -> SendSetMode:
-    """The mode that takes our setpoints: PX4 OFFBOARD (6), ArduCopter GUIDED_NOGPS (20)."""
-    if d == "px4":
-        return SendSetMode("OFFBOARD", PX4_MAIN_OFFBOARD, 0,
-                           custom_mode=px4_custom_mode(PX4_MAIN_OFFBOARD))
-    return SendSetMode("GUIDED_NOGPS", COPTER_GUIDED_NOGPS, custom_mode=COPTER_GUIDED_NOGPS)
-
-
-def land_mode(d: Dialect) -> SendSetMode:
-    """The autopilot's land mode: PX4 AUTO.LAND (4, 6), ArduCopter LAND (9)."""
-    if d == "px4":
-        return SendSetMode("AUTO.LAND", PX4_MAIN_AUTO, PX4_AUTO_LAND,
-                           custom_mode=px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LAND))
-    return SendSetMode("LAND", COPTER_LAND, custom_mode=COPTER_LAND)
-
-
-def hold_mode(d: Dialect) -> SendSetMode:
-    """The autopilot's hold: PX4 AUTO.LOITER (4, 3), ArduCopter LOITER (5)."""
-    if d == "px4":
-        return SendSetMode("AUTO.LOITER", PX4_MAIN_AUTO, PX4_AUTO_LOITER,
-                           custom_mode=px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LOITER))
-    return SendSetMode("LOITER", COPTER_LOITER, custom_mode=COPTER_LOITER)
-
-
-def _arm(arm: bool, force: bool = False) -> SendCommandLong:
-    return SendCommandLong(MAV_CMD_COMPONENT_ARM_DISARM,
-                           (1.0 if arm else 0.0, float(ARM_FORCE_MAGIC) if force else 0.0,
-                            0.0, 0.0, 0.0, 0.0, 0.0),
-                           "arm" if arm else ("kill" if force else "disarm"))
-
-
-NAV_LAND = SendCommandLong(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, _NAN, _NAN, _NAN, _NAN), "land")
-"""MAV_CMD_NAV_LAND here (yaw, lat, lon, alt NaN: where the vehicle is)."""
-
-# --------------------------------------------------------------------------- inputs / outputs
-
-
-@dataclass(frozen=True)
-class Heartbeat:
-    """The target autopilot's HEARTBEAT."""
-
-    autopilot: int
-    base_mode: int
-    custom_mode: int
-    system_status: int = 3
-    type: int = 2
-
-    @property
-    def armed(self) -> bool:
-        """MAV_MODE_FLAG_SAFETY_ARMED."""
-        return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-
-
-class AutopilotVersion(NamedTuple):
-    """The parts of AUTOPILOT_VERSION we keep (a NamedTuple: JSON-able as a list)."""
-
-    flight_sw_version: int = 0
-    capabilities: int = 0
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the runner has seen; see the module docstring for which fields are latest."""
-
-    now_s: float
-    heartbeat: Heartbeat | None = None
-    heartbeat_rx_s: float | None = None
-    autopilot_version: AutopilotVersion | None = None
-    acks: tuple[tuple[int, int], ...] = ()
-    param_values: Mapping[str, float] = field(default_factory=dict)
-    state_time_s: float | None = None
-    state_rx_s: float | None = None
-    pos_ned_m: Vec3 | None = None
-    yaw_rad: float | None = None
-    landed_state: int | None = None
-    armed: bool | None = None  # None: from heartbeat.base_mode
-    interrupt_requested: bool = False
-    safety_violation: str | None = None
-
-    def is_armed(self) -> bool:
-        """``armed`` if given, else the heartbeat's armed flag (False without a heartbeat)."""
-        if self.armed is not None:
-            return self.armed
-        return self.heartbeat is not None and self.heartbeat.armed
-
-
-MAV_AUTOPILOT_INVALID = 8
-
-
-class ObservationBuilder:
-    """Keeps what the runner reads and turns it into :class:`Observation` s.
-
-    Latest values stay until replaced; acks and parameter values are handed out
-    once (``build`` drains them). Pure: every time is given by the caller. Set
-    ``interrupt_requested`` (sticky) and ``safety_violation`` directly.
-    ``observe(msg, rx_s)`` takes a pymavlink-like message (``get_type()`` and its
-    fields, duck-typed: nothing here imports pymavlink) and keeps HEARTBEAT (of the
-    target only, and never one with MAV_AUTOPILOT_INVALID), COMMAND_ACK,
-    PARAM_VALUE, AUTOPILOT_VERSION and EXTENDED_SYS_STATE; state messages go
-    through ``on_state`` (or ``build(now, state)``).
-    """
-
-    def __init__(self, target_sysid: int | None = None,
-                 target_compid: int | None = None,
-                 own_ids: tuple[int, int] | None = None) -> None:
-        self.target_sysid, self.target_compid = target_sysid, target_compid
-        self.own_ids = own_ids  # COMMAND_ACKs addressed elsewhere are not ours
-        self.heartbeat: Heartbeat | None = None
-        self.heartbeat_rx_s: float | None = None
-        self.autopilot_version: AutopilotVersion | None = None
-        self.state: VehicleState | None = None
-        self.state_rx_s: float | None = None
-        self.landed_state: int | None = None
-        self.interrupt_requested = False
-        self.safety_violation: str | None = None
-        self._acks: list[tuple[int, int]] = []
-        self._params: dict[str, float] = {}
-
-    def on_heartbeat(self, hb: Heartbeat, rx_s: float) -> None:
-        self.heartbeat, self.heartbeat_rx_s = hb, rx_s
-
-    def on_ack(self, command: int, result: int) -> None:
-        self._acks.append((int(command), int(result)))
-
-    def on_param(self, name: str, value: float) -> None:
-        self._params[name] = float(value)
-
-    def on_autopilot_version(self, v: AutopilotVersion) -> None:
-        self.autopilot_version = v
-
-    def on_landed_state(self, landed_state: int) -> None:
-        self.landed_state = int(landed_state)
-
-    def on_state(self, state: VehicleState, rx_s: float) -> None:
-        self.state, self.state_rx_s = state, rx_s
-
-    def observe(self, msg: object, rx_s: float) -> bool:
-        """Keep what matters of one message; True if it was used."""
-        t = msg.get_type()  # type: ignore[attr-defined]
-        src = getattr(msg, "get_srcSystem", None)
-        if self.target_sysid is not None and src is not None and src() != self.target_sysid:
-            return False
-        if t == "HEARTBEAT":
-            comp = getattr(msg, "get_srcComponent", None)
-            if self.target_compid and comp is not None and comp() != self.target_compid:
-                return False
-            if msg.autopilot == MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
-                return False
-            self.on_heartbeat(Heartbeat(msg.autopilot, msg.base_mode,  # type: ignore[attr-defined]
-                                        msg.custom_mode, msg.system_status,  # type: ignore[attr-defined]
-                                        msg.type), rx_s)  # type: ignore[attr-defined]
-        elif t == "COMMAND_ACK":
-            if self.own_ids is not None:
-                ts = getattr(msg, "target_system", 0) or 0
-                tc = getattr(msg, "target_component", 0) or 0
-                if (ts and ts != self.own_ids[0]) or (tc and tc != self.own_ids[1]):
-                    return False  # an answer to somebody else's command
-            self.on_ack(msg.command, msg.result)  # type: ignore[attr-defined]
-        elif t == "PARAM_VALUE":
-            name = msg.param_id  # type: ignore[attr-defined]
-            if isinstance(name, bytes):
-                name = name.decode("ascii", "replace")
-            self.on_param(name.rstrip("\x00"), msg.param_value)  # type: ignore[attr-defined]
-        elif t == "AUTOPILOT_VERSION":
-            self.on_autopilot_version(AutopilotVersion(
-                msg.flight_sw_version, msg.capabilities))  # type: ignore[attr-defined]
-        elif t == "EXTENDED_SYS_STATE":
-            self.on_landed_state(msg.landed_state)  # type: ignore[attr-defined]
-        else:
-            return False
-        return True
-
-    def build(self, now_s: float, state: VehicleState | None = None,
-              state_age_s: float | None = None) -> Observation:
-        """The observation at ``now_s``; a ``state`` given here was received
-        ``state_age_s`` ago (default: now)."""
-        if state is not None:
-            self.on_state(state, now_s - (state_age_s or 0.0))
-        st = self.state
-        yaw = None
-        if st is not None:
-            r = st.rot_body_to_ned
-            yaw = math.atan2(r[3], r[0])
-        obs = Observation(
-            now_s=now_s, heartbeat=self.heartbeat, heartbeat_rx_s=self.heartbeat_rx_s,
-            autopilot_version=self.autopilot_version, acks=tuple(self._acks),
-            param_values=dict(self._params),
-            state_time_s=None if st is None else st.t_s, state_rx_s=self.state_rx_s,
-            pos_ned_m=None if st is None else st.pos_ned_m, yaw_rad=yaw,
-            landed_state=self.landed_state, interrupt_requested=self.interrupt_requested,
-            safety_violation=self.safety_violation,
-        )
-        self._acks.clear()
-        self._params.clear()
-        return obs
-
-
-class Phase(str, Enum):
-    """Where the flight is."""
-
-    WAIT_HEARTBEAT = "wait_heartbeat"
-    DETECT = "detect"
-    REQUEST_STREAMS = "request_streams"
-    WAIT_STATE = "wait_state"
-    PREFLIGHT = "preflight"
-    CONFIGURE = "configure"
-    PRIME = "prime"
-    SET_MODE = "set_mode"
-    ARM = "arm"
-    TAKEOFF = "takeoff"
-    TRACK = "track"
-    DESCEND = "descend"
-    TOUCHDOWN = "touchdown"
-    REENTER = "reenter"
-    HOLD = "hold"
-    KILL = "kill"
-    LAND = "land"
-    WAIT_DISARM = "wait_disarm"
-    RESTORE = "restore"
-    DONE = "done"
-    FAILED = "failed"
-
-
-class Outcome(str, Enum):
-    """Why the flight ended; ``value`` starts the exit reason."""
-
-    COMPLETED = "completed"
-    NO_HEARTBEAT = "no heartbeat"
-    UNSUPPORTED_AUTOPILOT = "unsupported autopilot"
-    NO_STATE = "no state"
-    PREFLIGHT_REFUSED = "preflight refused"
-    CONFIGURE_FAILED = "configure failed"
-    MODE_REJECTED = "mode rejected"
-    ARM_REJECTED = "arm rejected"
-    LAND_REJECTED = "land rejected"
-    DISARMED = "disarmed in flight"
-    NOT_DISARMED = "not disarmed"
-    RESTORE_FAILED = "restore failed"
-    LINK_LOST = "link lost"
-    INTERRUPTED = "interrupted"
-    SAFETY = "safety"
-    OFFBOARD_LOST = "offboard lost"
-
-
-EXIT_CODES = {
-    Outcome.COMPLETED: 0, Outcome.NO_HEARTBEAT: 3, Outcome.UNSUPPORTED_AUTOPILOT: 2,
-    Outcome.NO_STATE: 1, Outcome.PREFLIGHT_REFUSED: 2, Outcome.CONFIGURE_FAILED: 1,
-    Outcome.MODE_REJECTED: 1, Outcome.ARM_REJECTED: 1, Outcome.LAND_REJECTED: 1,
-    Outcome.DISARMED: 1, Outcome.NOT_DISARMED: 1, Outcome.RESTORE_FAILED: 1,
-    Outcome.LINK_LOST: 3, Outcome.INTERRUPTED: 130, Outcome.SAFETY: 1, Outcome.OFFBOARD_LOST: 1,
-}
-
-
-@dataclass(frozen=True)
-class Step:
-    """What the runner does after one call. ``exit_code`` is None until ``done``."""
-
-    phase: Phase
-    actions: tuple[Action, ...] = ()
-    stream_setpoints: bool = False
-    reference_phase: str | None = None  # 'hold_start' | 'takeoff' | 'track' | 'descend'
-    plan: ReferencePlan | None = None
-    done: bool = False
-    exit_code: int | None = None
-    exit_reason: str = ""
-    outcome: Outcome | None = None
-    events: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class FsmOptions:
-    """Timeouts and stream choices of the state machine (defaults fit PX4 and ArduPilot)."""
-
-    command_tries: int = 3
-    command_interval_s: float = 1.0
-    confirm_timeout_s: float = 3.0  # after ACCEPTED, for the heartbeat to show the change
-    in_progress_timeout_s: float = 10.0
-    connect_timeout_s: float | None = None  # None: link.heartbeat_timeout_s
-    wait_state_timeout_s: float = 5.0
-    state_msg_ids: tuple[int, ...] = (MSG_ODOMETRY,)  # one message, one timestamp
-    aux_streams: tuple[tuple[int, float], ...] = ((MSG_EXTENDED_SYS_STATE, 10.0),)
-    # streams the app does not read, switched off when ``link.quiet_streams`` (interval -1)
-    quiet_streams: tuple[int, ...] = (30, 31, 32, 105, 83)
-    touchdown_timeout_s: float = 10.0
-    disarm_timeout_s: float = 60.0
-    max_reentries: int = 3
-
-
-def torque_output_unsupported(output: str, dialect: str | None,
-                              version: AutopilotVersion | None) -> str | None:
-    """Why torque output cannot fly on this autopilot, or None.
-
-    Torque output needs SET_ACTUATOR_CONTROL_TARGET, which PX4 dropped in 1.14 and
-    ArduPilot never took. Rate output (SET_ATTITUDE_TARGET) flies on both.
-    """
-    if output != "torque":
-        return None
-    if dialect == "ardupilot":
-        return ("torque output needs SET_ACTUATOR_CONTROL_TARGET, which ArduPilot does not "
-                "accept; use controller.output: rate")
-    if dialect == "px4" and version is not None and version.flight_sw_version:
-        v = version.flight_sw_version
-        major, minor, patch = (v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF
-        if (major, minor) >= (1, 14):
-            return (f"torque output needs SET_ACTUATOR_CONTROL_TARGET, which PX4 dropped in "
-                    f"1.14 (this vehicle runs {major}.{minor}.{patch}); use controller.output: "
-                    f"rate")
-    return None
-
-
-# --------------------------------------------------------------------------- reference plan
-
-GROUND_OFFSET_M = 0.05
-"""The start and touchdown references sit this far *below* the ground point (NED +z), so
-that on the ground the controller presses the vehicle down instead of hovering it at the
-height where it stands: no hop at arming, and a firm touchdown."""
-
-
-def _rest(p: Vec3, yaw: float = 0.0) -> Reference:
-    return Reference(0.0, p, yaw_rad=yaw)
-
-
-@dataclass(frozen=True)
-class ReferencePlan:
-    """Hold at the start, C4 takeoff, the trajectory, C4 descent, rest: one C4 reference.
-
-    Times are on the vehicle's clock. Before ``t0_s`` (and always while ``t0_s`` is
-    inf, i.e. not scheduled yet) it is the start rest state. Boundaries:
-    ``t0_s`` hold begins, ``t_takeoff_s`` the takeoff transition begins,
-    ``t_track_s`` the trajectory (at its own t = 0), ``t_descend_s`` the landing
-    transition, ``t_end_s`` the rest at ``end.pos_ned_m`` (held from then on).
-    """
-
-    name: str
-    ground_ned_m: Vec3
-    start: Reference
-    end: Reference
-    t0_s: float
-    hold_s: float
-    takeoff_s: float
-    track_s: float
-    landing_s: float
-    sequence: Sequence = field(repr=False)
-    duration_s: float | None = None  # Trajectory protocol: t_end_s
-
-    @property
-    def t_takeoff_s(self) -> float:
-        return self.t0_s + self.hold_s
-
-    @property
-    def t_track_s(self) -> float:
-        return self.t0_s + self.hold_s + self.takeoff_s
-
-    @property
-    def t_descend_s(self) -> float:
-        return self.t_track_s + self.track_s
-
-    @property
-    def t_end_s(self) -> float:
-        return self.t_descend_s + self.landing_s
-
-    @property
-    def scheduled(self) -> bool:
-        return math.isfinite(self.t0_s)
-
-    @property
-    def trajectory(self) -> ReferencePlan:
-        """The plan itself (it is a Trajectory), for callers that expect ``.trajectory``."""
-        return self
-
-    def at(self, t0_s: float) -> ReferencePlan:
-        """The same plan starting its hold at ``t0_s``."""
-        return replace(self, t0_s=t0_s, duration_s=t0_s + self.hold_s + self.takeoff_s
-                       + self.track_s + self.landing_s)
-
-    def update(self, t_s: float) -> Reference:
-        """Reference at vehicle time ``t_s``."""
-        tau = t_s - self.t0_s
-        if not tau > 0.0:
-            return self.start._replace(t_s=t_s)
-        return self.sequence.update(tau)._replace(t_s=t_s)
-
-    def phase_at(self, t_s: float) -> str:
-        """'hold_start' | 'takeoff' | 'track' | 'descend' | 'done' at vehicle time ``t_s``."""
-        if not t_s >= self.t0_s:
-            return "hold_start"
-        if t_s < self.t_track_s:
-            return "takeoff"
-        if t_s < self.t_descend_s:
-            return "track"
-        if t_s < self.t_end_s:
-            return "descend"
-        return "done"
-
-
-def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = math.inf, *,
-                         start_yaw_rad: float | None = None,
-                         ground_offset_m: float = GROUND_OFFSET_M) -> ReferencePlan:
-    """The whole reference of a flight from where the vehicle stands.
-
-    Rest at the start point (``start_pos_ned_m`` moved ``ground_offset_m`` down) for
-    ``takeoff.hold_s`` from ``t0_s``; a :class:`~offboard.trajectory.Transition` over
-    ``takeoff.duration_s`` to the trajectory's full state (position to snap) at its
-    t = 0; the trajectory for ``duration_s``; a Transition over ``landing.duration_s``
-    from its state at ``duration_s`` to rest ``landing.descend_to_m`` above the start
-    ground point (or, with ``landing.autopilot_land: false``, to the start point again,
-    just below the ground). C4 everywhere. ``start_yaw_rad`` defaults to the
-    trajectory's yaw at t = 0. ``t0_s = inf`` leaves the plan unscheduled (the start
-    rest state at every time); schedule it with :meth:`ReferencePlan.at`.
-    """
-    traj = from_config(mission.trajectory)
-    gx, gy, gz = (float(c) for c in start_pos_ned_m)
-    r0 = traj.update(0.0)
-    yaw0 = r0.yaw_rad if start_yaw_rad is None else float(start_yaw_rad)
-    start = _rest((gx, gy, gz + ground_offset_m), yaw0)
-    r1 = traj.update(mission.duration_s)
-    if mission.landing.autopilot_land:
-        end_p = (gx, gy, gz - mission.landing.descend_to_m)
-    else:
-        end_p = (gx, gy, gz + ground_offset_m)
-    end = _rest(end_p, r1.yaw_rad)
-    hold, up, down = mission.takeoff.hold_s, mission.takeoff.duration_s, mission.landing.duration_s
-    segs: list[tuple[float, object]] = []
-    if hold > 0.0:
-        segs.append((0.0, Hover(start.pos_ned_m, yaw0)))
-    segs.append((hold, Transition(start, r0._replace(t_s=0.0), 0.0, up)))
-    segs.append((hold + up, traj))
-    segs.append((hold + up + mission.duration_s, Transition(r1, end, 0.0, down)))
-    seq = Sequence(segs)  # type: ignore[arg-type]
-    plan = ReferencePlan(
-        name=f"plan({traj.name})", ground_ned_m=(gx, gy, gz), start=start, end=end,
-        t0_s=math.inf, hold_s=hold, takeoff_s=up, track_s=mission.duration_s,
-        landing_s=down, sequence=seq, duration_s=math.inf,
-    )
-    return plan.at(t0_s) if math.isfinite(t0_s) else plan
-
-
-# --------------------------------------------------------------------------- safety monitor
-
-
-def check_safety(safety: SafetyConfig, state: VehicleState) -> str | None:
-    """The first limit ``state`` breaks (tilt, speed, body rate, geofence), or None.
-
-    The state timeout is the state machine's own job (it sees the receive times).
-    """
-    r22 = state.rot_body_to_ned[8]
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, r22))))
-    if tilt > safety.max_tilt_deg:
-        return f"tilt {tilt:.1f} deg > safety.max_tilt_deg = {safety.max_tilt_deg:g}"
-    v = math.hypot(*state.vel_ned_m_s)
-    if v > safety.max_speed_m_s:
-        return f"speed {v:.2f} m/s > safety.max_speed_m_s = {safety.max_speed_m_s:g}"
-    w = math.hypot(*state.omega_frd_rad_s)
-    if w > safety.max_rate_rad_s:
-        return f"body rate {w:.2f} rad/s > safety.max_rate_rad_s = {safety.max_rate_rad_s:g}"
-    return safety.geofence.violation(state.pos_ned_m)
-
-
-# --------------------------------------------------------------------------- the machine
-
 
 class _Exchange:
     """One request with retries, answered by an ack and/or a confirming observation.
@@ -1208,8 +564,9 @@ class MissionFSM:
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + " ".join(
                 x if x.endswith(".") else x + "." for x in r.reasons))
             return
-        why = torque_output_unsupported(self.mission.controller.output, self.dialect,
-                                        self.autopilot_version)
+        why = torque_output_unsupported(
+            self.mission.controller.output, self.dialect,
+            self.autopilot_version.flight_sw_version if self.autopilot_version else None)
         if why:
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + why)
             return
@@ -1299,7 +656,8 @@ class MissionFSM:
             self._fail(Outcome.OFFBOARD_LOST, f"offboard lost: the autopilot left offboard for "
                        f"{self._mode_name()} before arming")
             return
-        st, why = self._exchange(_arm(True), "arm", MAV_CMD_COMPONENT_ARM_DISARM, True, armed)
+        st, why = self._exchange(arm_command(True), "arm", MAV_CMD_COMPONENT_ARM_DISARM, True,
+                                 armed)
         if st == "ok":
             self._start_flight()
         elif st == "fail":
@@ -1369,8 +727,8 @@ class MissionFSM:
         if self._stage == "" and o.landed_state == MAV_LANDED_STATE_ON_GROUND:
             self._stage = "disarm"
         if self._stage == "disarm":
-            st, why = self._exchange(_arm(False), "disarm", MAV_CMD_COMPONENT_ARM_DISARM, True,
-                                     not o.is_armed())
+            st, why = self._exchange(arm_command(False), "disarm", MAV_CMD_COMPONENT_ARM_DISARM,
+                                     True, not o.is_armed())
             if st == "ok":
                 self._stream = False
                 self._enter(Phase.RESTORE, "disarmed on the ground")
@@ -1404,7 +762,7 @@ class MissionFSM:
         act = hold_mode(self.dialect)
         m = self._mode()
         st, why = self._exchange(act, f"mode {act.name}", MAV_CMD_DO_SET_MODE, True,
-                                 m is not None and _is_hold(self.dialect, m))
+                                 m is not None and is_hold(self.dialect, m))
         if st == "ok":
             self._stream = False
             self.reason += f"; vehicle left holding in {act.name}"
@@ -1414,7 +772,7 @@ class MissionFSM:
 
     def _on_kill(self) -> None:
         self._stream = False
-        st, why = self._exchange(_arm(False, force=True), "kill (force disarm)",
+        st, why = self._exchange(arm_command(False, force=True), "kill (force disarm)",
                                  MAV_CMD_COMPONENT_ARM_DISARM, True, not self._obs.is_armed())
         if st == "ok":
             self.reason += "; motors stopped"
@@ -1426,7 +784,7 @@ class MissionFSM:
         assert self.dialect is not None
         o = self._obs
         m = self._mode()
-        done = not o.is_armed() or (m is not None and _is_land(self.dialect, m))
+        done = not o.is_armed() or (m is not None and is_land(self.dialect, m))
         if self._stage == "":
             self._stage = "mode"
         if self._stage == "mode":
@@ -1485,17 +843,3 @@ class MissionFSM:
                 self.reason += f"; {GUID_OPTIONS} not restored ({why})"
         self._guid_old = None
         self._terminate()
-
-
-
-MissionStateMachine = MissionFSM
-"""Another name for :class:`MissionFSM`."""
-
-__all__ = [
-    "EXIT_CODES", "GROUND_OFFSET_M", "NAV_LAND", "Action", "AutopilotVersion", "FsmOptions",
-    "Heartbeat", "MissionFSM", "MissionStateMachine", "Observation", "ObservationBuilder",
-    "Outcome", "Phase", "ReferencePlan", "RequestMessage", "RequestParam", "SendCommandLong",
-    "SendSetMode", "SetMessageInterval", "SetParam", "Step", "build_reference_plan",
-    "check_safety", "dialect_of", "hold_mode", "is_land_like", "is_offboard", "land_mode",
-    "mode_name", "offboard_mode", "px4_custom_mode", "px4_decode",
-]

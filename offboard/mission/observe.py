@@ -1,0 +1,173 @@
+"""What the runner has observed, as the state machine reads it.
+
+:class:`ObservationBuilder` keeps the latest heartbeat, version, landed state and state,
+and the acks and parameter values since the last call; :meth:`ObservationBuilder.build`
+turns them into one immutable :class:`Observation`. Pure: every time is given by the
+caller; messages are duck-typed (anything with ``get_type()`` and pymavlink's fields).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from offboard.geometry import yaw_of
+from offboard.link.protocol import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED
+from offboard.types import Vec3, VehicleState
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """The target autopilot's HEARTBEAT."""
+
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int = 3
+    type: int = 2
+
+    @property
+    def armed(self) -> bool:
+        """MAV_MODE_FLAG_SAFETY_ARMED."""
+        return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class AutopilotVersion(NamedTuple):
+    """The parts of AUTOPILOT_VERSION we keep (a NamedTuple: JSON-able as a list)."""
+
+    flight_sw_version: int = 0
+    capabilities: int = 0
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the runner has seen; see the module docstring for which fields are latest."""
+
+    now_s: float
+    heartbeat: Heartbeat | None = None
+    heartbeat_rx_s: float | None = None
+    autopilot_version: AutopilotVersion | None = None
+    acks: tuple[tuple[int, int], ...] = ()
+    param_values: Mapping[str, float] = field(default_factory=dict)
+    state_time_s: float | None = None
+    state_rx_s: float | None = None
+    pos_ned_m: Vec3 | None = None
+    yaw_rad: float | None = None
+    landed_state: int | None = None
+    armed: bool | None = None  # None: from heartbeat.base_mode
+    interrupt_requested: bool = False
+    safety_violation: str | None = None
+
+    def is_armed(self) -> bool:
+        """``armed`` if given, else the heartbeat's armed flag (False without a heartbeat)."""
+        if self.armed is not None:
+            return self.armed
+        return self.heartbeat is not None and self.heartbeat.armed
+
+
+class ObservationBuilder:
+    """Keeps what the runner reads and turns it into :class:`Observation` s.
+
+    Latest values stay until replaced; acks and parameter values are handed out
+    once (``build`` drains them). Pure: every time is given by the caller. Set
+    ``interrupt_requested`` (sticky) and ``safety_violation`` directly.
+    ``observe(msg, rx_s)`` takes a pymavlink-like message (``get_type()`` and its
+    fields, duck-typed: nothing here imports pymavlink) and keeps HEARTBEAT (of the
+    target only, and never one with MAV_AUTOPILOT_INVALID), COMMAND_ACK,
+    PARAM_VALUE, AUTOPILOT_VERSION and EXTENDED_SYS_STATE; state messages go
+    through ``on_state`` (or ``build(now, state)``).
+    """
+
+    def __init__(self, target_sysid: int | None = None,
+                 target_compid: int | None = None,
+                 own_ids: tuple[int, int] | None = None) -> None:
+        self.target_sysid, self.target_compid = target_sysid, target_compid
+        self.own_ids = own_ids  # COMMAND_ACKs addressed elsewhere are not ours
+        self.heartbeat: Heartbeat | None = None
+        self.heartbeat_rx_s: float | None = None
+        self.autopilot_version: AutopilotVersion | None = None
+        self.state: VehicleState | None = None
+        self.state_rx_s: float | None = None
+        self.landed_state: int | None = None
+        self.interrupt_requested = False
+        self.safety_violation: str | None = None
+        self._acks: list[tuple[int, int]] = []
+        self._params: dict[str, float] = {}
+
+    def on_heartbeat(self, hb: Heartbeat, rx_s: float) -> None:
+        self.heartbeat, self.heartbeat_rx_s = hb, rx_s
+
+    def on_ack(self, command: int, result: int) -> None:
+        self._acks.append((int(command), int(result)))
+
+    def on_param(self, name: str, value: float) -> None:
+        self._params[name] = float(value)
+
+    def on_autopilot_version(self, v: AutopilotVersion) -> None:
+        self.autopilot_version = v
+
+    def on_landed_state(self, landed_state: int) -> None:
+        self.landed_state = int(landed_state)
+
+    def on_state(self, state: VehicleState, rx_s: float) -> None:
+        self.state, self.state_rx_s = state, rx_s
+
+    def observe(self, msg: object, rx_s: float) -> bool:
+        """Keep what matters of one message; True if it was used."""
+        t = msg.get_type()  # type: ignore[attr-defined]
+        src = getattr(msg, "get_srcSystem", None)
+        if self.target_sysid is not None and src is not None and src() != self.target_sysid:
+            return False
+        if t == "HEARTBEAT":
+            comp = getattr(msg, "get_srcComponent", None)
+            if self.target_compid and comp is not None and comp() != self.target_compid:
+                return False
+            if msg.autopilot == MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
+                return False
+            self.on_heartbeat(Heartbeat(msg.autopilot, msg.base_mode,  # type: ignore[attr-defined]
+                                        msg.custom_mode, msg.system_status,  # type: ignore[attr-defined]
+                                        msg.type), rx_s)  # type: ignore[attr-defined]
+        elif t == "COMMAND_ACK":
+            if self.own_ids is not None:
+                ts = getattr(msg, "target_system", 0) or 0
+                tc = getattr(msg, "target_component", 0) or 0
+                if (ts and ts != self.own_ids[0]) or (tc and tc != self.own_ids[1]):
+                    return False  # an answer to somebody else's command
+            self.on_ack(msg.command, msg.result)  # type: ignore[attr-defined]
+        elif t == "PARAM_VALUE":
+            name = msg.param_id  # type: ignore[attr-defined]
+            if isinstance(name, bytes):
+                name = name.decode("ascii", "replace")
+            self.on_param(name.rstrip("\x00"), msg.param_value)  # type: ignore[attr-defined]
+        elif t == "AUTOPILOT_VERSION":
+            self.on_autopilot_version(AutopilotVersion(
+                msg.flight_sw_version, msg.capabilities))  # type: ignore[attr-defined]
+        elif t == "EXTENDED_SYS_STATE":
+            self.on_landed_state(msg.landed_state)  # type: ignore[attr-defined]
+        else:
+            return False
+        return True
+
+    def build(self, now_s: float, state: VehicleState | None = None,
+              state_age_s: float | None = None) -> Observation:
+        """The observation at ``now_s``; a ``state`` given here was received
+        ``state_age_s`` ago (default: now)."""
+        if state is not None:
+            self.on_state(state, now_s - (state_age_s or 0.0))
+        st = self.state
+        yaw = None
+        if st is not None:
+            yaw = yaw_of(st.rot_body_to_ned)
+        obs = Observation(
+            now_s=now_s, heartbeat=self.heartbeat, heartbeat_rx_s=self.heartbeat_rx_s,
+            autopilot_version=self.autopilot_version, acks=tuple(self._acks),
+            param_values=dict(self._params),
+            state_time_s=None if st is None else st.t_s, state_rx_s=self.state_rx_s,
+            pos_ned_m=None if st is None else st.pos_ned_m, yaw_rad=yaw,
+            landed_state=self.landed_state, interrupt_requested=self.interrupt_requested,
+            safety_violation=self.safety_violation,
+        )
+        self._acks.clear()
+        self._params.clear()
+        return obs
