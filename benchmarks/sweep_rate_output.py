@@ -6,7 +6,8 @@
 Offline flights (``sitl.offline.simulate``, RK4 physics at 1 kHz) of the paper's missions:
 
 a. Sampling limit: torque output, ideal actuators, case i, controller at 100/250/500 Hz. The
-   smallest stable ``delta`` by bisection, compared with the notes' ``0.69 g / f_c``.
+   smallest stable ``delta`` by bisection, compared with ``0.69 g / f_c``
+   (``docs/controller.md``, "Sampled controller, actuators and the rate output").
 b. Rate output at 250 Hz through the emulated autopilot's rate loop with a 20 ms motor lag:
    rate-loop gains x ``tau_ff`` x clip x ``delta`` on case i (b1), then steady error on case i
    and the cargo criterion, with and without ``bias_compensation`` (b2).
@@ -65,7 +66,7 @@ LATE_CHECK_CHATTER = 0.2  # b1 cells below it are flown again for 60 s
 RECOMMENDED = {"kp": 40.0, "ki": 100.0, "kd": 0.7, "tau_ff": 0.04, "clip": 2.0, "delta": 0.2,
                "bias": True}
 # Rate-loop candidates compared by their delta_min (kp, ki, kd, tau_ff); the first is the
-# plant's default rate loop with the notes' feed-forward.
+# plant's default rate loop with the feed-forward of docs/controller.md ("Rate output").
 CANDIDATES = ((60.0, 100.0, 0.0, 0.03), (40.0, 100.0, 0.5, 0.03), (40.0, 100.0, 0.5, 0.04),
               (40.0, 100.0, 0.7, 0.04), (40.0, 100.0, 0.8, 0.04))
 

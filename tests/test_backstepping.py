@@ -29,7 +29,8 @@ def _vstate(t: float, x: list[float] | tuple[float, ...]) -> VehicleState:
 
 def _gyro_residual(ctrl: BacksteppingController, st: VehicleState, z3: tuple[float, float],
                    j: tuple[float, float, float]) -> float:
-    """z3 . delta [-(J3-J1) w1 w3 / J2, (J2-J3) w2 w3 / J1] (note 4), absent from (23)."""
+    """z3 . delta [-(J3-J1) w1 w3 / J2, (J2-J3) w2 w3 / J1] (docs/controller.md,
+    correction 4), absent from (23)."""
     w1, w2, w3 = st.omega_frd_rad_s
     j1, j2, j3 = j
     dl = ctrl.params.delta
@@ -101,7 +102,8 @@ def test_vdot_equals_eq23_random_states(sc: tuple) -> None:
 @given(scenario(symmetric=False))
 @settings(max_examples=100, deadline=None)
 def test_vdot_with_gyroscopic_term(sc: tuple) -> None:
-    """Otherwise V' = (23) + z3 . (the gyroscopic term that (17) drops, note 4)."""
+    """Otherwise V' = (23) + z3 . (the gyroscopic term that (17) drops, docs/controller.md,
+    correction 4)."""
     _check_identity(*sc)
 
 
@@ -138,7 +140,10 @@ def test_thrust_within_rigorous_bound(sc: tuple, ax: float, ay: float, az: float
 
 
 def test_paper_bound_28_is_not_rigorous() -> None:
-    """Notes: (28) as printed can be exceeded (all axes saturated, m_hat at m_max)."""
+    """(28) as printed can be exceeded (all axes saturated, m_hat at m_max).
+
+    See docs/controller.md, "Thrust bounds".
+    """
     p = ControllerParams(m_hat0_kg=0.3)
     ctrl = BacksteppingController(p)
     x = [0.0, 0.0, 20.0, 0.0, 0.0, 20.0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0.0, 0.0, 0.0]

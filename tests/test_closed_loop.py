@@ -102,7 +102,10 @@ def _mission_yaml(tmp: Path, **over: object) -> Path:
 
 @pytest.mark.parametrize("delta", [0.05, 0.2])
 def test_hover_offset_matches_formula(tmp_path: Path, delta: float) -> None:
-    """Notes: at hover z20 = 0, so ||z1|| = atanh(delta/(zeta smax))/k1 + zeta delta, below."""
+    """At hover z20 = 0, so ||z1|| = atanh(delta/(zeta smax))/k1 + zeta delta, below.
+
+    See docs/controller.md, "Hover offset and bias compensation".
+    """
     f = _mission_yaml(tmp_path, **{
         "trajectory": {"type": "hover", "pos_ned_m": [0.5, -0.3, -1.0]},
         "controller.delta": delta, "controller.rate_hz": 500.0,

@@ -1,7 +1,8 @@
 """The adaptive saturated backstepping controller of Sec. IV-B, corrected.
 
-Implements eqs. (9)-(22) with the corrections of the design notes
-(``shared/design/CONTROLLER-NOTES.md``, items 1-9):
+Implements eqs. (9)-(22) with the corrections derived in ``docs/controller.md``
+(section "Section IV-B: the quadrotor", corrections 1-9; ``note N`` below means
+correction N there):
 
 * (12) keeps the term ``R S(delta) w``; (13) is ``T = n3 / hbar(Delta1_hat)``.
 * ``n' `` uses ``d/dt hbar(b1_hat) = hbar'(b1_hat) * Lambda1 z20`` from law (15).
@@ -94,7 +95,8 @@ class ControllerParams:
 
     # ---- derived quantities -------------------------------------------------
     def steady_offset_m(self) -> float:
-        """Hover offset ``atanh(delta / (zeta sigma_max)) / k1 + zeta delta`` (notes)."""
+        """Hover offset ``atanh(delta / (zeta sigma_max)) / k1 + zeta delta``
+        (``docs/controller.md``, "Hover offset and bias compensation")."""
         return math.atanh(self.delta / (self.zeta * self.sigma_max)) / self.k1 + (
             self.zeta * self.delta
         )
@@ -131,14 +133,15 @@ class ControllerParams:
 
     def thrust_bound_rigorous_n(self, gu3_minus_acc_2: float) -> float:
         """A bound that holds: ``(||g u3 - pd''|| + sqrt3 (bbar + eps_b + (k2+1) sigma_max))
-        / (1/m_max - eps_Delta)``; see the notes on (28)."""
+        / (1/m_max - eps_Delta)``; see ``docs/controller.md``, "Thrust bounds"."""
         s3 = math.sqrt(3.0)
         smax = self.sigma_max
         num = gu3_minus_acc_2 + s3 * (self.bbar_m_s2 + self.eps_b + (self.k2 + 1.0) * smax)
         return num / (1.0 / self.m_max_kg - self.eps_delta)
 
     def sampling_delta_min(self, rate_hz: float) -> float:
-        """Measured stability limit of a sampled loop: ``delta > 0.69 g / f_c`` (notes)."""
+        """Measured stability limit of a sampled loop: ``delta > 0.69 g / f_c``
+        (``docs/controller.md``, "Sampled controller, actuators and the rate output")."""
         return 0.69 * self.g_m_s2 / rate_hz
 
 
