@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from offboard.config import load_mission  # noqa: E402
-from offboard.demo import free_udp_port, start_sitl, stop_child  # noqa: E402
-from offboard.runner import Runner, RunOptions  # noqa: E402
+from offboard.runtime.runner import Runner, RunOptions  # noqa: E402
+from offboard_lab.demo import free_udp_port, start_sitl, stop_child  # noqa: E402
 
 
 def fly(duration_s: float, lockstep: bool) -> tuple[dict, float]:

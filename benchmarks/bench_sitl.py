@@ -56,7 +56,7 @@ def _free_ports(n: int) -> list[int]:
 
 
 def _start_sitl(client_port: int, sitl_port: int, *args: str) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "offboard.cli", "sitl", "--plant", str(PLANT), "--quiet",
+    cmd = [sys.executable, "-m", "offboard_lab.cli", "sitl", "--plant", str(PLANT), "--quiet",
            "--connect", f"udpout:127.0.0.1:{client_port}", "--bind", f"127.0.0.1:{sitl_port}",
            *args]
     return subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL)

@@ -14,8 +14,10 @@ False``, one human sentence with the numbers per reason) when:
   speed above ``safety.max_speed_m_s``, the tilt its acceleration needs above
   ``safety.max_tilt_deg``, or the trajectory leaving the geofence.
 
-An unknown maximum thrust (no ``vehicle.thrust_max_n`` and no plant) is a warning,
-not a refusal. The paper's bound (28) is reported next to the rigorous one.
+* the vehicle's maximum thrust is unknown (no ``vehicle.thrust_max_n`` and no plant): the
+  thrust command could not be normalised for the autopilot.
+
+The paper's bound (28) is reported next to the rigorous one.
 """
 
 from __future__ import annotations
@@ -230,10 +232,11 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
         tmax, source = mission.vehicle.thrust_max_n, "mission"
     else:
         tmax, source = None, "unknown"
-        warnings.append(
-            f"vehicle.thrust_max_n is not set: the rigorous thrust bound "
-            f"{bound_rig:.3g} N cannot be checked against the vehicle, and the thrust "
-            f"command cannot be normalized exactly; set it before a live flight")
+        reasons.append(
+            f"vehicle.thrust_max_n is not set: the thrust command cannot be normalized to "
+            f"the autopilot's 0..1 (it would go out as full throttle) and the rigorous "
+            f"thrust bound {bound_rig:.3g} N cannot be checked against the vehicle; set it "
+            f"(offline, `offboard simulate` and `check --plant` use the plant's)")
 
     if tmax is not None:
         if bound_rig > tmax:

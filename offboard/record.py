@@ -1,4 +1,4 @@
-"""Flight records: the per-tick columns of ``flight.csv`` and the flight summary.
+"""Flight records: the per-tick columns of ``flight.csv``.
 
 Shared by the offline simulator and the live runner, so both write the same
 files with the same meaning.
@@ -12,6 +12,7 @@ from typing import Any
 
 from offboard.control.backstepping import ControllerParams
 from offboard.geometry import rot_to_euler
+from offboard.summary import TRACK, FlightStats, flight_summary
 from offboard.trajectory import Trajectory, max_gravity_minus_acc
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
@@ -88,43 +89,16 @@ def thrust_bounds(params: ControllerParams, traj: Trajectory, t0_s: float, t1_s:
 
 
 def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
-              bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str,
-              conv_threshold_m: float = 0.1, steady_window_s: float = 10.0) -> dict[str, Any]:
-    """The flight summary of ``summary.json`` (issue: offline simulator)."""
+              bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str
+              ) -> dict[str, Any]:
+    """The :func:`offboard.summary.flight_summary` of a whole record (its rows are all
+    tracking unless it has a ``phase`` column, as the offline simulator's)."""
     c = rec.columns
-    t, err, thrust = c["t_s"], c["err_m"], c["thrust_n"]
-    if not t:
-        return {"duration_s": 0.0, "exit_reason": exit_reason}
-    t_end = t[-1]
-    ss = [e for tt, e in zip(t, err) if tt >= t_end - steady_window_s]
-    t_conv = None
-    if err[-1] < conv_threshold_m:
-        t_conv = 0.0
-        for i in range(len(err) - 1, -1, -1):
-            if err[i] >= conv_threshold_m:
-                t_conv = t[i + 1] if i + 1 < len(t) else None
-                break
-    finite_thrust = [x for x in thrust if math.isfinite(x)]
-    return {
-        "duration_s": round(t_end, 6),
-        "duration_planned_s": duration_s,
-        "controller_rate_hz": rate_hz,
-        "output": output,
-        "ss_mean_err_m": sum(ss) / len(ss),
-        "ss_max_err_m": max(ss),
-        "max_err_m": max(err),
-        "t_conv_s": t_conv,
-        "max_thrust_n": max(finite_thrust) if finite_thrust else None,
-        "min_thrust_n": min(finite_thrust) if finite_thrust else None,
-        "thrust_bound_paper_n": bound_paper,
-        "thrust_bound_rigorous_n": bound_rigorous,
-        "thrust_within_paper_bound": bool(finite_thrust) and max(finite_thrust) <= bound_paper,
-        "thrust_within_rigorous_bound": bool(finite_thrust)
-        and max(finite_thrust) <= bound_rigorous,
-        "thrust_clips": thrust_clips,
-        "m_hat_final_kg": c["m_hat_kg"][-1],
-        "m_true_final_kg": c["m_true_kg"][-1],
-        "exit_reason": exit_reason,
-    }
-
-
+    stats = FlightStats()
+    phases = c.get("phase") or [TRACK] * len(c["t_s"])
+    for t, ph, e, thr, mh, mt in zip(c["t_s"], phases, c["err_m"], c["thrust_n"],
+                                     c["m_hat_kg"], c["m_true_kg"]):
+        stats.add(t, int(ph), e, thr, mh, mt)
+    return flight_summary(stats, duration_planned_s=duration_s, rate_hz=rate_hz, output=output,
+                          bound_paper_n=bound_paper, bound_rigorous_n=bound_rigorous,
+                          thrust_clips=thrust_clips, exit_reason=exit_reason)

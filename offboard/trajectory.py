@@ -8,6 +8,10 @@ if the trajectory never ends. Frames are NED (z down).
 ``update`` runs every control tick, so it uses ``math`` and plain floats only;
 anything that can be is precomputed in ``__init__`` (scipy is imported lazily,
 and only by ``PolynomialC4`` with interior waypoints, at construction).
+
+One cohesive file of about 570 lines: every trajectory kind shares the Reference
+contract, the C4 transition polynomials and the derivative scans the pre-flight
+check uses; splitting them would scatter one small algebra over several modules.
 """
 
 from __future__ import annotations

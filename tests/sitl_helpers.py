@@ -1,7 +1,7 @@
 """Two-process SITL tests: start ``offboard sitl`` as a child process, talk MAVLink to it.
 
 * :func:`free_udp_ports` picks free loopback ports by binding to port 0.
-* :class:`SitlProcess` starts ``python -m offboard.cli sitl`` with
+* :class:`SitlProcess` starts ``python -m offboard_lab.cli sitl`` with
   ``--connect udpout:127.0.0.1:<client> --bind 127.0.0.1:<sitl> --duration D`` (so a
   stray SITL stops by itself) and stops it by its PID (terminate, then kill).
 * :class:`MavClient` is the companion end: a pymavlink ``udpin`` connection that
@@ -395,7 +395,7 @@ class SitlProcess:
         else:
             client_port = mavsdk_port
         (self.sitl_port,) = [p for p in free_udp_ports(2) if p != client_port][:1]
-        args = [sys.executable, "-m", "offboard.cli", "sitl", "--plant", str(plant),
+        args = [sys.executable, "-m", "offboard_lab.cli", "sitl", "--plant", str(plant),
                 "--connect", f"udpout:127.0.0.1:{client_port}",
                 "--bind", f"127.0.0.1:{self.sitl_port}", "--duration", f"{duration:g}"]
         if autopilot:

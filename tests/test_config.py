@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 import yaml
 
-from offboard.cli import main
 from offboard.config import ConfigError, load_mission
+from offboard_lab.cli import main
 from sitl.plantconfig import load_plant
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -129,7 +129,7 @@ def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
 def test_cli_exit_code_2_without_traceback(tmp_path: Path) -> None:
     f = tmp_path / "m.yaml"
     f.write_text(yaml.safe_dump(_edit(MISSION, {"controller.delta": 0.9})))
-    p = subprocess.run([sys.executable, "-m", "offboard.cli", "simulate", str(f), "--plant",
+    p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "simulate", str(f), "--plant",
                         str(PLANT), "--out", str(tmp_path / "o")], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2
@@ -148,7 +148,7 @@ def test_simulate_cli_writes_log_and_summary(tmp_path: Path) -> None:
     out = tmp_path / "run"
     f = tmp_path / "short.yaml"
     f.write_text(yaml.safe_dump(_edit(MISSION, {"duration_s": 12.0, "controller.rate_hz": 250})))
-    p = subprocess.run([sys.executable, "-m", "offboard.cli", "simulate", str(f), "--plant",
+    p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "simulate", str(f), "--plant",
                         str(CONFIGS / "plants" / "paper_cargo.yaml"), "--out", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr

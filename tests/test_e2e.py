@@ -1,7 +1,7 @@
 """End to end: the SITL and the app as two processes over UDP on loopback.
 
 The SITL is a child process (``offboard sitl``); the app runs either in this process
-(the :class:`offboard.runner.Runner`) or as a third process (``offboard run``) where the
+(the :class:`offboard.runtime.runner.Runner`) or as a third process (``offboard run``) where the
 test needs to signal it.
 """
 
@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 
 from offboard.config import load_mission
-from offboard.demo import free_udp_port, score, start_sitl, stop_child
 from offboard.log import read_csv
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab.demo import free_udp_port, score, start_sitl, stop_child
 from sitl.offline import simulate
 from sitl.plantconfig import load_plant
 
@@ -64,7 +64,7 @@ def test_link_matches_offline(tmp_path: Path) -> None:
     assert s["output"] == "torque" and s["controller_rate_hz"] == 1000
     off = simulate(load_mission(MISSIONS / "link_case_i.yaml"), load_plant(PLANTS / "paper.yaml"))
     ref = off.summary["ss_mean_err_m"]
-    assert s["track_ss_mean_err_m"] == pytest.approx(ref, rel=0.05), (s["track_ss_mean_err_m"],
+    assert s["ss_mean_err_m"] == pytest.approx(ref, rel=0.05), (s["ss_mean_err_m"],
                                                                       ref)
     assert s["missed_ticks"] == 0
 
@@ -96,7 +96,7 @@ def test_logs_and_plots(cargo_flight: tuple[dict, Path]) -> None:
     """flight.csv, summary.json, a tlog that pymavlink reads, and the plots."""
     from pymavlink import mavutil
 
-    from offboard.flightplots import write_plots
+    from offboard_lab.flightplots import write_plots
 
     s, out = cargo_flight
     for k in ("tick_latency_p50_ms", "tick_latency_p99_ms", "missed_ticks", "setpoints_sent",
@@ -151,7 +151,7 @@ def test_ctrl_c_lands(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         run = subprocess.Popen(
-            [sys.executable, "-m", "offboard.cli", "run", str(MISSIONS / "demo.yaml"),
+            [sys.executable, "-m", "offboard_lab.cli", "run", str(MISSIONS / "demo.yaml"),
              "--connect", f"udpin:127.0.0.1:{app}", "--out", str(tmp_path), "--quiet"],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         try:

@@ -1,10 +1,10 @@
-"""Fault injection: the relay (:mod:`offboard.netem`) on its own, then flights through it.
+"""Fault injection: the relay (:mod:`offboard_lab.netem`) on its own, then flights through it.
 
-The unit tests drive :class:`offboard.netem.Netem` in a thread with plain sockets. The
+The unit tests drive :class:`offboard_lab.netem.Netem` in a thread with plain sockets. The
 flights are three processes over loopback, in real time (lockstep plus loss only stalls):
 
     offboard sitl --connect udpout:127.0.0.1:LISTEN   (the SITL, truth log)
-    python -m offboard.netem --listen LISTEN --forward APP ...   (the faults)
+    python -m offboard_lab.netem --listen LISTEN --forward APP ...   (the faults)
     offboard run MISSION --connect udpin:127.0.0.1:APP           (the app, a child too)
 
 The mission is ``configs/missions/demo.yaml`` with ``duration_s`` shortened to
@@ -41,11 +41,11 @@ from typing import Any
 import pytest
 import yaml
 
-from offboard import netem
 from offboard.config import load_mission
-from offboard.demo import start_sitl, stop_child
 from offboard.log import read_csv
-from offboard.netem import Netem, NetemConfig
+from offboard_lab import netem
+from offboard_lab.demo import start_sitl, stop_child
+from offboard_lab.netem import Netem, NetemConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"
@@ -158,13 +158,13 @@ def test_cli_rejects_non_loopback(bad: str, capsys: pytest.CaptureFixture[str]) 
 
 def test_cli_process_rejects_and_reports(tmp_path: Path) -> None:
     """As a process: a bad address exits 2; a short run prints counters and writes --stats."""
-    bad = subprocess.run([sys.executable, "-m", "offboard.netem", "--listen", "10.1.2.3:9",
+    bad = subprocess.run([sys.executable, "-m", "offboard_lab.netem", "--listen", "10.1.2.3:9",
                           "--forward", "127.0.0.1:9"], cwd=ROOT, capture_output=True,
                          text=True, timeout=30)
     assert bad.returncode == 2
     assert bad.stderr.strip().count("\n") == 0 and "10.1.2.3:9" in bad.stderr
     stats = tmp_path / "netem.json"
-    ok = subprocess.run([sys.executable, "-m", "offboard.netem", "--listen",
+    ok = subprocess.run([sys.executable, "-m", "offboard_lab.netem", "--listen",
                          f"127.0.0.1:{_free_port()}", "--forward", f"127.0.0.1:{_free_port()}",
                          "--loss", "0.1", "--duration", "0.5", "--stats", str(stats)],
                         cwd=ROOT, capture_output=True, text=True, timeout=30)
@@ -369,7 +369,7 @@ class Flight:
     def describe(self) -> str:
         s = self.summary
         return (f"{self.spec.name}: exit {self.code} ({s.get('exit_reason')}); ss mean "
-                f"{s.get('track_ss_mean_err_m')}; wall {self.wall_s:.1f} s; out {self.out}")
+                f"{s.get('ss_mean_err_m')}; wall {self.wall_s:.1f} s; out {self.out}")
 
 
 SPECS = {
@@ -447,7 +447,7 @@ def fly(spec: Spec, out: Path, mission_file: Path, plant_file: Path) -> Flight:
         ne_out = open(out / "netem.out", "w")  # noqa: SIM115
         files.append(ne_out)
         ne = subprocess.Popen(
-            [sys.executable, "-m", "offboard.netem", "--listen", f"127.0.0.1:{listen}",
+            [sys.executable, "-m", "offboard_lab.netem", "--listen", f"127.0.0.1:{listen}",
              "--forward", f"127.0.0.1:{app_port}", "--seed", str(spec.seed), "--duration",
              f"{CHILD_DURATION_S:g}", "--stats", str(out / "netem.json"), *spec.netem_args],
             cwd=ROOT, stdin=subprocess.DEVNULL, stdout=ne_out, stderr=subprocess.STDOUT)
@@ -462,7 +462,7 @@ def fly(spec: Spec, out: Path, mission_file: Path, plant_file: Path) -> Flight:
         app_err = open(out / "app.stderr", "w")  # noqa: SIM115
         files.append(app_err)
         app = subprocess.Popen(
-            [sys.executable, "-m", "offboard.cli", "run", str(mission_file), "--connect",
+            [sys.executable, "-m", "offboard_lab.cli", "run", str(mission_file), "--connect",
              f"udpin:127.0.0.1:{app_port}", "--out", str(out), "--quiet"],
             cwd=ROOT, stdin=subprocess.DEVNULL, stdout=app_err, stderr=subprocess.STDOUT)
         procs.append(app)
@@ -542,7 +542,7 @@ def _cut_in_log(cols: dict[str, list[float]]) -> tuple[int, float, float | None]
 
 
 def _steady(f: Flight) -> float:
-    v = f.summary.get("track_ss_mean_err_m")
+    v = f.summary.get("ss_mean_err_m")
     assert isinstance(v, float) and math.isfinite(v), f.describe()
     return v
 
@@ -563,7 +563,7 @@ def _record(record_property: Callable[[str, object], None], f: Flight, **extra: 
     """What docs/faults.md reports (in the junit XML with ``--junitxml``)."""
     record_property("exit_code", f.code)
     record_property("exit_reason", f.summary.get("exit_reason"))
-    record_property("track_ss_mean_err_m", f.summary.get("track_ss_mean_err_m"))
+    record_property("ss_mean_err_m", f.summary.get("ss_mean_err_m"))
     record_property("netem", json.dumps(f.netem["counters"]))
     record_property("wall_s", round(f.wall_s, 1))
     whole = _vehicle_during(f, -math.inf, math.inf)
@@ -710,7 +710,7 @@ def test_summary_of_an_abort_before_arming(tmp_path: Path) -> None:
     """A flight that ends after PRIME and before ARM (mode rejected, link lost while
     priming...) has a plan that was never scheduled; its summary must still be whole."""
     from offboard.mission.plan import build_reference_plan
-    from offboard.runner import Runner, RunOptions
+    from offboard.runtime.runner import Runner, RunOptions
 
     m = load_mission(DEMO_MISSION)
     r = Runner(m, RunOptions(url="udpin:127.0.0.1:9", out_dir=str(tmp_path),

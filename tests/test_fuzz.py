@@ -13,7 +13,7 @@ flight can only be disturbed by a parser bug.
   valid one. Nothing raises, no handler fails, the drop counters rise by exactly the
   oracle's count, the valid datagram behind the garbage still gets through, and the
   vehicle's state is untouched.
-* A live flight (SITL child process, the app's :class:`offboard.runner.Runner` here, in
+* A live flight (SITL child process, the app's :class:`offboard.runtime.runner.Runner` here, in
   lockstep): during tracking a separate UDP socket floods both ports with a few hundred
   garbage datagrams each, drawn from a seeded ``random.Random`` with the same
   generators. The flight completes, the SITL still answers, and both ends' drop
@@ -43,9 +43,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import DEMO_PLANT, MavClient, SitlProcess
 
 from offboard.config import load_mission
-from offboard.demo import free_udp_port
 from offboard.link.connection import Link
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab.demo import free_udp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"

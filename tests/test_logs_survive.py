@@ -17,9 +17,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from offboard.config import load_mission
-from offboard.demo import free_udp_port, start_sitl, stop_child
 from offboard.log import read_csv
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab.demo import free_udp_port, start_sitl, stop_child
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = ROOT / "configs" / "missions" / "demo.yaml"
@@ -28,7 +28,7 @@ PLANT = ROOT / "configs" / "plants" / "demo.yaml"
 
 def _start_app(app_port: int, out: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "offboard.cli", "run", str(MISSION), "--connect",
+        [sys.executable, "-m", "offboard_lab.cli", "run", str(MISSION), "--connect",
          f"udpin:127.0.0.1:{app_port}", "--out", str(out), "--quiet"],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -66,7 +66,7 @@ def test_signal_writes_summary(tmp_path: Path, sig: signal.Signals) -> None:
     assert run.returncode == 130, err.decode()[-2000:]
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["exit_reason"].startswith("interrupted") and s["signals"] == [sig.name]
-    assert s["setpoints_sent"] > 0 and "track_ss_mean_err_m" in s
+    assert s["setpoints_sent"] > 0 and "ss_mean_err_m" in s
 
 
 def test_exception_in_loop_writes_summary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
@@ -131,7 +131,7 @@ def test_kill_9_loses_at_most_100_ms(tmp_path: Path) -> None:
     cols = read_csv(tmp_path / "flight.csv")  # a truncated last line is dropped
     assert cols["t_s"][-1] >= newest - 0.1, (cols["t_s"][-1], newest)
     # and offboard plot reads the truncated log
-    p = subprocess.run([sys.executable, "-m", "offboard.cli", "plot", str(tmp_path)],
+    p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "plot", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "error.png").exists()
@@ -144,7 +144,7 @@ def test_plot_reads_a_truncated_log(tmp_path: Path) -> None:
         rows.append(f"{t},{t},0,-1,{t},0,-1.1,0.1,2.0,0.2,0.2")
     text = "\n".join(rows) + "\n" + "0.5,0.5,0,-1,0.5"  # killed mid-line
     (tmp_path / "flight.csv").write_text(text)
-    p = subprocess.run([sys.executable, "-m", "offboard.cli", "plot", str(tmp_path)],
+    p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "plot", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert len(read_csv(tmp_path / "flight.csv")["t_s"]) == 50

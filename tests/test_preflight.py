@@ -34,7 +34,8 @@ def _mission(tmp_path: Path, edits: dict[str, Any], src: Path = CASE_I) -> Any:
 
 @pytest.fixture(scope="module")
 def case_i() -> PreflightReport:
-    return check(load_mission(CASE_I))  # default sampling: the README's numbers
+    # the paper's plant has no thrust limit (offline: the plant's maximum is used)
+    return check(load_mission(CASE_I), math.inf)  # default sampling: the README's numbers
 
 
 def test_paper_case_i_passes_at_1khz(case_i: PreflightReport) -> None:
@@ -56,11 +57,14 @@ def test_paper_case_i_passes_at_1khz(case_i: PreflightReport) -> None:
     assert r.plan_start_assumed and r.plan_start_ned_m[2] == 0.0
 
 
-def test_unknown_thrust_is_a_warning_not_a_refusal(case_i: PreflightReport) -> None:
-    assert case_i.thrust_max_n is None and case_i.thrust_max_source == "unknown"
-    assert case_i.ok
-    assert len(case_i.warnings) == 1 and "thrust_max_n is not set" in case_i.warnings[0]
-    assert f"{case_i.thrust_bound_rigorous_n:.3g} N" in case_i.warnings[0]
+def test_unknown_thrust_is_refused() -> None:
+    """No vehicle.thrust_max_n and no plant: the thrust cannot be normalised (it went out
+    as full throttle, normalised by 1e-3 N), so a live flight is refused, with numbers."""
+    r = check(load_mission(CASE_I), n_samples=N)
+    assert r.thrust_max_n is None and r.thrust_max_source == "unknown"
+    assert not r.ok and len(r.reasons) == 1
+    assert "thrust_max_n is not set" in r.reasons[0]
+    assert f"{r.thrust_bound_rigorous_n:.3g} N" in r.reasons[0]
 
 
 def test_refuse_thrust_mission_is_refused_with_numbers() -> None:
@@ -169,11 +173,19 @@ def test_report_dict_and_table(tmp_path: Path) -> None:
     assert "  - " + r.reasons[0] in lines
     unknown = check(load_mission(CASE_I), n_samples=N)
     assert unknown.to_dict()["thrust_max_n"] is None
-    assert "verdict: OK" in unknown.format() and "warnings:" in unknown.format()
+    assert "verdict: REFUSED" in unknown.format()
 
 
 def test_bundled_missions_pass_except_the_refusal() -> None:
-    verdicts = {f.stem: check(load_mission(f), n_samples=N).ok
-                for f in sorted((CONFIGS / "missions").glob("*.yaml"))}
+    """Live missions pass as they are; the paper's offline missions (no thrust_max_n) pass
+    against their plant's unlimited thrust and are refused without it."""
+    verdicts = {}
+    for f in sorted((CONFIGS / "missions").glob("*.yaml")):
+        m = load_mission(f)
+        if m.vehicle.thrust_max_n is None:
+            assert not check(m, n_samples=N).ok, f
+            verdicts[f.stem] = check(m, math.inf, n_samples=N).ok
+        else:
+            verdicts[f.stem] = check(m, n_samples=N).ok
     assert verdicts.pop("refuse_thrust") is False
     assert all(verdicts.values()), verdicts

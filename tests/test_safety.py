@@ -10,9 +10,9 @@ import pytest
 import yaml
 
 from offboard.config import GeofenceConfig, load_mission
-from offboard.demo import free_udp_port, start_sitl, stop_child
 from offboard.log import read_csv
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab.demo import free_udp_port, start_sitl, stop_child
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = ROOT / "configs" / "missions" / "demo.yaml"

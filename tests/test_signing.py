@@ -44,7 +44,7 @@ from offboard import cli
 from offboard.config import ConfigError, load_mission
 from offboard.link.connection import Link
 from offboard.log import read_csv
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"
@@ -102,7 +102,7 @@ def test_key_file_formats(tmp_path: Path) -> None:
 
 
 def test_cli_hands_the_key_to_both_ends(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import offboard.runner
+    import offboard.runtime.runner
     import sitl.server
 
     key_file = str(write_key(tmp_path / "k.key", hex_text=True))
@@ -119,7 +119,7 @@ def test_cli_hands_the_key_to_both_ends(tmp_path: Path, monkeypatch: pytest.Monk
         def __init__(self, plant: Any, ap_cfg: Any, opts: Any) -> None:
             seen["sitl"] = opts
 
-    monkeypatch.setattr(offboard.runner, "Runner", FakeRunner)
+    monkeypatch.setattr(offboard.runtime.runner, "Runner", FakeRunner)
     monkeypatch.setattr(sitl.server, "SitlServer", FakeServer)
     monkeypatch.setattr(sitl.server, "serve", lambda server: None)
     assert cli.main(["run", str(DEMO_MISSION), "--signing-key-file", key_file, "--out",
@@ -517,7 +517,7 @@ def _udp_sockets_of(pid: int) -> list[tuple[str, int]]:
 
 def _sitl_sockets(tmp_path: Path, args: list[str]) -> list[tuple[str, int]]:
     """Start ``offboard sitl ARGS``, wait for it to serve, list its UDP sockets, stop it."""
-    cmd = [sys.executable, "-m", "offboard.cli", "sitl", "--duration", "30", *args]
+    cmd = [sys.executable, "-m", "offboard_lab.cli", "sitl", "--duration", "30", *args]
     p = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE)
     try:

@@ -25,6 +25,10 @@ Rate output: body rates from the condition ``z3 = 0`` (eq. 16):
 ``Phi`` the torque law's own estimate of ``n'`` and an optional per-axis clip.
 
 Every tick runs on plain floats; no numpy on the hot path.
+
+One cohesive file (about 530 lines): the parameters, the torque law, the rate law and
+the five estimators share every intermediate of one tick (eqs. (9)-(22) written out
+once, for speed), so they stay together.
 """
 
 from __future__ import annotations

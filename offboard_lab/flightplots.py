@@ -6,22 +6,14 @@ and, when present, the SITL's truth log (``truth.csv``) for the true mass.
 
 from __future__ import annotations
 
-import bisect
+import contextlib
+import json
 import math
 from pathlib import Path
 
-from offboard import plots
 from offboard.log import read_csv
-
-
-def true_mass_at(truth: dict[str, list[float]], times: list[float]) -> list[float]:
-    """The truth log's mass at each time (last sample at or before it)."""
-    tt, mm = truth.get("t_s", []), truth.get("mass_kg", [])
-    out = []
-    for t in times:
-        i = bisect.bisect_right(tt, t + 1e-9) - 1
-        out.append(mm[i] if 0 <= i < len(mm) else math.nan)
-    return out
+from offboard.summary import true_mass_at
+from offboard_lab import plots
 
 
 def write_plots(flight_dir: str | Path) -> list[Path]:
@@ -40,16 +32,28 @@ def write_plots(flight_dir: str | Path) -> list[Path]:
         plots.top_view(cols, d / "top_view.png"),
         plots.error_norm([("flight", t, cols["err_m"])], d / "error.png"),
     ]
-    bounds = []
-    bp = [x for x in cols.get("thrust_bound_paper_n", []) if math.isfinite(x)]
-    br = [x for x in cols.get("thrust_bound_rigorous_n", []) if math.isfinite(x)]
-    if bp:
-        bounds.append(("(28), max along the flight", max(bp)))
-    if br:
-        bounds.append(("rigorous bound, max along the flight", max(br)))
-    out.append(plots.thrust([("T", t, cols["thrust_n"])], bounds, d / "thrust.png"))
+    out.append(plots.thrust([("T", t, cols["thrust_n"])], _bounds(d, cols), d / "thrust.png"))
     out.append(plots.estimates(t, cols, d / "estimates.png"))
     lat = [x for x in cols.get("latency_ms", []) if math.isfinite(x)]
     if lat:
         out.append(plots.latency_histogram(lat, d / "latency.png"))
+    return out
+
+
+def _bounds(d: Path, cols: dict[str, list[float]]) -> list[tuple[str, float]]:
+    """The thrust bounds of the summary (over the planned flight), else the largest value
+    each bound column took along the flight."""
+    s: dict = {}
+    with contextlib.suppress(OSError, ValueError):
+        s = json.loads((d / "summary.json").read_text())
+    out = []
+    for key, label in (("thrust_bound_paper_n", "(28)"),
+                       ("thrust_bound_rigorous_n", "rigorous bound")):
+        v = s.get(key)
+        if isinstance(v, (int, float)) and math.isfinite(v):
+            out.append((label, float(v)))
+            continue
+        col = [x for x in cols.get(key, []) if math.isfinite(x)]
+        if col:
+            out.append((f"{label}, max along the flight", max(col)))
     return out

@@ -13,13 +13,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-from offboard import plots
+from offboard.cli import configs_dir
 from offboard.config import load_mission
 from offboard.log import write_csv, write_json
+from offboard_lab import plots
 from sitl.offline import FlightRecord, lyapunov_residual, simulate, simulate_continuous
 from sitl.plantconfig import load_plant
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIG_DIR = configs_dir()
 
 SCENARIOS = {
     "case_i": ("missions/paper_case_i.yaml", "plants/paper.yaml"),
@@ -161,7 +162,7 @@ def report(s: dict[str, Any]) -> str:
         "torque output, controller at 1 kHz with zero-order hold, RK4 physics at 1 kHz, "
         "start at rest, level, at the origin; projection margins "
         f"{s['choices']['projection_margins']}; {s['choices']['inertia_bounds']}. "
-        "The printed equations are corrected as in `shared/design/CONTROLLER-NOTES.md` "
+        "The printed equations are corrected as in `docs/controller.md` "
         "(notably the sign of (21)).",
         "",
         "| claim (paper) | ours | verdict |",
@@ -181,7 +182,7 @@ def report(s: dict[str, Any]) -> str:
         f"5.16 | {yes(round(cii['thrust_bound_paper_n'], 2) == PAPER_BOUND_CASE_II_N)} |",
         f"| Case ii: T never exceeds (28) | max T = {cii['max_thrust_n']:.3f} N "
         f"| {yes(cii['thrust_within_paper_bound'])} |",
-        f"| Rigorous bound (notes) holds | case i {ci['thrust_bound_rigorous_n']:.3f} N, "
+        f"| Rigorous bound (docs/controller.md) holds | case i {ci['thrust_bound_rigorous_n']:.3f} N, "
         f"case ii {cii['thrust_bound_rigorous_n']:.3f} N "
         f"| {yes(ci['thrust_within_rigorous_bound'] and cii['thrust_within_rigorous_bound'])} |",
         "| Cargo, adaptive: stable through 0.2 -> 0.25 -> 0.30 kg, m_hat follows (Fig. 5) | "
@@ -210,11 +211,11 @@ def report(s: dict[str, Any]) -> str:
         "",
         "## Notes",
         "",
-        f"- The steady error is set by delta: the hover offset formula of the notes gives "
+        f"- The steady error is set by delta: the hover offset formula of docs/controller.md gives "
         f"{ci['steady_offset_formula_m']:.4f} m for delta = {ci['delta']}; case i settles at "
         f"{ci['ss_mean_err_m']:.4f} m.",
         "- m_hat settles slightly above the true mass: it absorbs the vertical disturbance "
-        "(b_z = 0.3 m/s^2) while b1_hat adapts slowly (Lambda1 = 0.01), as the notes predict "
+        "(b_z = 0.3 m/s^2) while b1_hat adapts slowly (Lambda1 = 0.01), as docs/controller.md predicts "
         "(m (g + b_z) / (g + b1_hat_z)).",
         "- In the last cargo phase the true mass equals m_max, so the projection is active; it "
         "bounds hbar(Delta1_hat), not the raw state.",

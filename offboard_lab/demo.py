@@ -8,7 +8,6 @@ plots and prints a short table. The child is stopped on every exit path.
 
 from __future__ import annotations
 
-import bisect
 import json
 import math
 import socket
@@ -18,10 +17,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from offboard.cli import configs_dir
 from offboard.config import load_mission
-from offboard.flightplots import true_mass_at, write_plots
 from offboard.log import read_csv, write_json
-from offboard.runner import Runner, RunOptions
+from offboard.runtime.runner import Runner, RunOptions
+from offboard.summary import score_against_truth
+from offboard_lab.flightplots import write_plots
 
 
 def free_udp_port() -> int:
@@ -35,7 +36,7 @@ def start_sitl(plant: str, app_port: int, sitl_port: int, *, lockstep: bool, tru
                autopilot: str, duration_s: float, extra: list[str] | None = None
                ) -> subprocess.Popen:
     """Start ``offboard sitl`` as a child process sending to ``app_port``."""
-    cmd = [sys.executable, "-m", "offboard.cli", "sitl", "--plant", plant,
+    cmd = [sys.executable, "-m", "offboard_lab.cli", "sitl", "--plant", plant,
            "--connect", f"udpout:127.0.0.1:{app_port}", "--bind", f"127.0.0.1:{sitl_port}",
            "--autopilot", autopilot, "--log", str(truth), "--duration", f"{duration_s:g}",
            "--quiet"]
@@ -58,45 +59,17 @@ def stop_child(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
 
 
 def score(out: Path) -> dict[str, Any]:
-    """Score the flight against the truth log: error after each mass step, m_hat vs mass."""
-    cols = read_csv(out / "flight.csv")
-    truth = read_csv(out / "truth.csv") if (out / "truth.csv").exists() else {}
-    t = cols.get("t_s", [])
-    res: dict[str, Any] = {}
-    if not t or not truth.get("t_s"):
-        return res
-    m_true = true_mass_at(truth, t)
-    track = [i for i, ph in enumerate(cols["phase"]) if ph == 2]
-    if not track:
-        return res
-    t0, t1 = t[track[0]], t[track[-1]]
-    tt, mm = truth["t_s"], truth["mass_kg"]
-    steps = [(tt[i], mm[i]) for i in range(1, len(mm)) if mm[i] != mm[i - 1]]
-    windows = []
-    edges = [t0] + [ts for ts, _ in steps if t0 < ts < t1] + [t1]
-    for a, b in zip(edges[:-1], edges[1:]):
-        e = [cols["err_m"][i] for i in track if a <= t[i] <= b]
-        if e:
-            k = bisect.bisect_right(tt, a + 1e-9) - 1
-            windows.append({"from_s": a, "to_s": b, "m_true_kg": mm[max(k, 0)],
-                            "max_err_m": max(e), "mean_err_m": sum(e) / len(e)})
-    i_end = track[-1]
-    m_hat, m_end = cols["m_hat_kg"][i_end], m_true[i_end]
-    res = {
-        "mass_steps": [{"t_s": ts, "mass_kg": m} for ts, m in steps],
-        "phases": windows,
-        "max_err_after_steps_m": max((w["max_err_m"] for w in windows[1:]), default=None),
-        "m_hat_final_kg": m_hat,
-        "m_true_final_kg": m_end,
-        "m_hat_rel_err": (m_hat - m_end) / m_end if m_end else None,
-    }
-    return res
+    """Score the flight in ``out`` against the SITL's truth log
+    (:func:`offboard.summary.score_against_truth`)."""
+    if not (out / "flight.csv").exists() or not (out / "truth.csv").exists():
+        return {}
+    return score_against_truth(read_csv(out / "flight.csv"), read_csv(out / "truth.csv"))
 
 
 def run_demo(out_dir: str, *, realtime: bool = False, autopilot: str = "px4",
              mission: str | None = None, plant: str | None = None) -> int:
     """Fly the demo; returns the exit code."""
-    root = Path(__file__).resolve().parent.parent / "configs"
+    root = configs_dir()
     mission_file = mission or str(root / "missions" / "demo.yaml")
     plant_file = plant or str(root / "plants" / "demo.yaml")
     m = load_mission(mission_file)
@@ -152,8 +125,8 @@ def _print_table(s: dict[str, Any], sc: dict[str, Any], wall: float, out: Path,
         "",
         f"offboard demo: {autopilot.upper()} SITL ({mode}), {output} output at {rate_hz:g} Hz"
         f" -> {s.get('exit_reason')}",
-        f"  tracking error, last 10 s   mean {_f(s.get('track_ss_mean_err_m'))} m, "
-        f"max {_f(s.get('track_ss_max_err_m'))} m",
+        f"  tracking error, last 10 s   mean {_f(s.get('ss_mean_err_m'))} m, "
+        f"max {_f(s.get('ss_max_err_m'))} m",
     ]
     ph = sc.get("phases", [])
     if ph:

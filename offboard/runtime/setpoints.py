@@ -1,0 +1,45 @@
+"""One layer from a controller command to the wire, for both outputs.
+
+* rate output: SET_ATTITUDE_TARGET, attitude ignored, FRD body rates, thrust normalised
+  through the vehicle's thrust curve (the fast encoder of :class:`~offboard.link.connection.Link`);
+* torque output: SET_ACTUATOR_CONTROL_TARGET group 0, torques normalised by their maxima.
+
+``send`` returns whether the thrust, and any torque, had to be clipped.
+"""
+
+from __future__ import annotations
+
+from offboard.config import Mission
+from offboard.link.connection import Link
+from offboard.link.messages import actuator_setpoint
+from offboard.link.protocol import RATES_ONLY_MASK
+from offboard.thrustcurve import ThrustCurve
+from offboard.types import RateCommand, TorqueCommand
+
+Q_IGNORED = (1.0, 0.0, 0.0, 0.0)  # the attitude field of a rates-only SET_ATTITUDE_TARGET
+
+
+class SetpointSender:
+    """Encodes and sends one setpoint per tick to the mission's target autopilot."""
+
+    def __init__(self, link: Link, mission: Mission) -> None:
+        self.link = link
+        self.target = (mission.link.target_sysid, mission.link.target_compid)
+        v = mission.vehicle
+        if v.thrust_curve is None and not v.thrust_max_n:
+            raise ValueError("vehicle.thrust_max_n (or vehicle.thrust_curve) is required to "
+                             "normalise the thrust")
+        self.curve = v.thrust_curve or ThrustCurve(float(v.thrust_max_n or 0.0))
+        self.torque_max_nm = v.torque_max_nm or (1.0, 1.0, 1.0)
+
+    def send(self, cmd: RateCommand | TorqueCommand, stamp_us: int) -> tuple[bool, bool]:
+        """Send ``cmd`` stamped with the state time it answers; (thrust, torque) clipped."""
+        if isinstance(cmd, RateCommand):
+            u, clipped = self.curve.to_normalized(cmd.thrust_n)
+            self.link.send_attitude_target((stamp_us // 1000) & 0xFFFFFFFF, self.target,
+                                           RATES_ONLY_MASK, Q_IGNORED, cmd.omega_frd_rad_s, u)
+            return clipped, False  # rates go as computed (the controller clips them itself)
+        msg, clipped, tq_clipped = actuator_setpoint(self.link.mav, cmd, self.curve,
+                                                     self.torque_max_nm, stamp_us, self.target)
+        self.link.send(msg)
+        return clipped, tq_clipped
