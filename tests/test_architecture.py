@@ -21,7 +21,7 @@ IMPURE_IMPORTS = ("time", "socket", "select", "signal", "subprocess", "threading
 PYMAVLINK_OK = ("offboard.link", "sitl.server")
 # cohesive modules allowed over MAX_LINES (each says why in its docstring)
 MAX_LINES = 520
-LONG_OK = {"offboard.mission.fsm", "offboard.config", "offboard.trajectory",
+LONG_OK = {"offboard.mission.fsm", "offboard.trajectory",
            "offboard.control.backstepping", "sitl.server", "sitl.autopilot"}
 
 

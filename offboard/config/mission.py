@@ -1,222 +1,28 @@
-"""Typed, validated configuration: missions (companion side) and plants (SITL side).
+"""The mission schema (what a companion can know) and its typed records.
 
-Every key has a spec: type, range, default, unit. Loading checks every key and
-raises :class:`ConfigError` naming the file, the key, the value and what is
-allowed; the CLI turns that into one line on stderr and exit code 2.
+One cohesive file: the schema of every mission key sits next to the frozen dataclass it
+builds and the cross-key rules between them, so a reader finds a key's range, default,
+unit and meaning in one place.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from offboard.config.schema import (
+    REQUIRED,
+    ConfigError,
+    Schema,
+    Spec,
+    validate,
+)
+from offboard.config.yamlload import cross_check, load
 from offboard.thrustcurve import ThrustCurve
 
-
-class ConfigError(Exception):
-    """A config value that is not allowed. ``str()`` is the user-facing message."""
-
-    def __init__(self, file: str, key: str, value: Any, allowed: str) -> None:
-        self.file, self.key, self.value, self.allowed = file, key, value, allowed
-        shown = "<missing>" if value is _MISSING else repr(value)
-        super().__init__(f"{file}: {key} = {shown}: {allowed}")
-
-
-class _Missing:
-    def __repr__(self) -> str:
-        return "<missing>"
-
-
-_MISSING: Any = _Missing()
-REQUIRED: Any = _MISSING
-
-
-@dataclass(frozen=True)
-class Spec:
-    """One key: ``kind`` in float|int|bool|str|vec3|vec2|floats|points|any, plus limits."""
-
-    kind: str
-    default: Any = REQUIRED
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple[Any, ...] | None = None
-    nullable: bool = False
-    unit: str = ""
-    doc: str = ""
-
-    def describe(self) -> str:
-        """Human text of what is allowed."""
-        if self.choices is not None:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        what = {
-            "float": "a number",
-            "int": "an integer",
-            "bool": "true or false",
-            "str": "a string",
-            "vec3": "a list of 3 numbers",
-            "vec2": "a list of 2 numbers",
-            "floats": "a list of numbers",
-            "points": "a list of [x, y, z] points",
-        }.get(self.kind, self.kind)
-        rng = ""
-        if self.lo is not None or self.hi is not None:
-            lo = "-inf" if self.lo is None else f"{self.lo:g}"
-            hi = "inf" if self.hi is None else f"{self.hi:g}"
-            rng = f" in {'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}"
-            rng += ")" if self.hi_open or self.hi is None else "]"
-        each = " (each)" if self.kind in ("vec3", "vec2", "floats") and rng else ""
-        unit = f" {self.unit}" if self.unit else ""
-        null = " or null" if self.nullable else ""
-        return f"{what}{each}{rng}{unit}{null}"
-
-
-Schema = dict[str, "Spec | Schema"]
-
-
-def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _check_range(spec: Spec, x: float) -> bool:
-    if not math.isfinite(x):
-        return False
-    if spec.lo is not None and (x < spec.lo or (spec.lo_open and x == spec.lo)):
-        return False
-    return not (spec.hi is not None and (x > spec.hi or (spec.hi_open and x == spec.hi)))
-
-
-def _coerce(spec: Spec, value: Any, file: str, key: str) -> Any:
-    def bad() -> ConfigError:
-        return ConfigError(file, key, value, f"must be {spec.describe()}")
-
-    if value is None:
-        if spec.nullable:
-            return None
-        raise bad()
-    k = spec.kind
-    if k == "any":
-        return value
-    if spec.choices is not None:
-        if value not in spec.choices:
-            close = difflib.get_close_matches(str(value), [str(c) for c in spec.choices], 1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(file, key, value, f"must be {spec.describe()}{hint}")
-        return value
-    if k == "float":
-        if not _is_num(value) or not _check_range(spec, float(value)):
-            raise bad()
-        return float(value)
-    if k == "int":
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise bad()
-        if not _check_range(spec, float(value)):
-            raise bad()
-        return value
-    if k == "bool":
-        if not isinstance(value, bool):
-            raise bad()
-        return value
-    if k == "str":
-        if not isinstance(value, str) or not value:
-            raise bad()
-        return value
-    if k in ("vec3", "vec2", "floats"):
-        n = {"vec3": 3, "vec2": 2}.get(k)
-        if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
-            raise bad()
-        if k == "floats" and len(value) == 0:
-            raise bad()
-        for i, x in enumerate(value):
-            if not _is_num(x) or not _check_range(spec, float(x)):
-                raise ConfigError(file, f"{key}[{i}]", x, f"must be {spec.describe()}")
-        return tuple(float(x) for x in value)
-    if k == "points":
-        if not isinstance(value, (list, tuple)) or len(value) == 0:
-            raise bad()
-        out = []
-        for i, pt in enumerate(value):
-            if not isinstance(pt, (list, tuple)) or len(pt) != 3:
-                raise ConfigError(file, f"{key}[{i}]", pt, "must be a point [x, y, z] in m")
-            for j, x in enumerate(pt):
-                if not _is_num(x) or not math.isfinite(float(x)):
-                    raise ConfigError(file, f"{key}[{i}][{j}]", x, "must be a finite number (m)")
-            out.append(tuple(float(x) for x in pt))
-        return tuple(out)
-    raise AssertionError(f"unknown spec kind {k}")
-
-
-def validate(doc: Any, schema: Schema, file: str, prefix: str = "") -> dict[str, Any]:
-    """Check ``doc`` against ``schema``: no unknown keys, every value in range, defaults filled."""
-    where = prefix.rstrip(".") or "<top level>"
-    if doc is None:
-        doc = {}
-    if not isinstance(doc, dict):
-        raise ConfigError(file, where, doc, "must be a mapping of keys to values")
-    for key in doc:
-        if key not in schema:
-            close = difflib.get_close_matches(str(key), list(schema), 1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(
-                file, prefix + str(key), doc[key],
-                f"unknown key (allowed here: {', '.join(sorted(schema))}){hint}",
-            )
-    out: dict[str, Any] = {}
-    for key, spec in schema.items():
-        full = prefix + key
-        if isinstance(spec, dict):
-            out[key] = validate(doc.get(key), spec, file, full + ".")
-            continue
-        if key not in doc:
-            if spec.default is REQUIRED:
-                raise ConfigError(file, full, _MISSING, f"is required: {spec.describe()}")
-            out[key] = spec.default
-            continue
-        out[key] = _coerce(spec, doc[key], file, full)
-    return out
-
-
-def load_yaml(path: str | Path) -> Any:
-    """Read a YAML file; syntax errors become a ConfigError with the line."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(str(p), "<file>", str(p), "file not found") from None
-    except OSError as exc:
-        raise ConfigError(str(p), "<file>", str(p), f"cannot be read ({exc.strerror})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(str(p), "<yaml>", where, f"is not valid YAML: {problem}") from None
-
-
-def cross_check(file: str, key: str, value: Any, ok: bool, allowed: str) -> None:
-    """Raise a ConfigError for a rule that spans several keys."""
-    if not ok:
-        raise ConfigError(file, key, value, allowed)
-
-
-def load(path: str | Path, schema: Schema, post: Callable[[dict[str, Any], str], Any]) -> Any:
-    """Load, validate and build: ``post(validated_dict, file)`` returns the typed config."""
-    doc = load_yaml(path)
-    data = validate(doc, schema, str(path))
-    return post(data, str(path))
-
-
-# --------------------------------------------------------------------------
-# Mission schema (what a companion can know)
-# --------------------------------------------------------------------------
 
 def _f(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
        lo_open: bool = False, hi_open: bool = False, unit: str = "", nullable: bool = False,
@@ -278,7 +84,7 @@ def validate_trajectory(doc: Any, file: str, prefix: str = "trajectory.") -> dic
     where = prefix.rstrip(".")
     if not isinstance(doc, dict):
         raise ConfigError(file, where, doc, "must be a mapping with a 'type' key")
-    kind = doc.get("type", _MISSING)
+    kind = doc.get("type", REQUIRED)
     if kind not in TRAJECTORY_SCHEMAS:
         close = difflib.get_close_matches(str(kind), list(TRAJECTORY_SCHEMAS), 1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
