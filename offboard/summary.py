@@ -167,6 +167,23 @@ def true_mass_at(truth: dict[str, list[float]], times: list[float]) -> list[floa
     return out
 
 
+def mass_phases(t: list[float], err: list[float], m_hat: list[float], m_true: list[float],
+                edges: list[float], end_window_s: float = 5.0) -> list[dict[str, Any]]:
+    """Per mass phase ``[edges[i], edges[i+1])``: the true mass, the peak and mean error,
+    the mean error over the phase's last ``end_window_s`` and ``m_hat`` at its end."""
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        idx = [i for i, tt in enumerate(t) if a <= tt < b]
+        if not idx:
+            continue
+        e = [err[i] for i in idx]
+        tail = [err[i] for i in idx if t[i] >= b - end_window_s] or e
+        out.append({"from_s": a, "to_s": b, "m_true_kg": m_true[idx[-1]],
+                    "max_err_m": max(e), "mean_err_m": sum(e) / len(e),
+                    "end_mean_err_m": sum(tail) / len(tail), "m_hat_end_kg": m_hat[idx[-1]]})
+    return out
+
+
 def score_against_truth(cols: dict[str, list[float]], truth: dict[str, list[float]]
                         ) -> dict[str, Any]:
     """Score a flight (``flight.csv`` columns) against the SITL's truth log: the error of
@@ -183,14 +200,11 @@ def score_against_truth(cols: dict[str, list[float]], truth: dict[str, list[floa
     t0, t1 = t[track[0]], t[track[-1]]
     mm = truth["mass_kg"]
     steps = [(tt[i], mm[i]) for i in range(1, len(mm)) if mm[i] != mm[i - 1]]
-    windows = []
-    edges = [t0] + [ts for ts, _ in steps if t0 < ts < t1] + [t1]
-    for a, b in zip(edges[:-1], edges[1:]):
-        e = [cols["err_m"][i] for i in track if a <= t[i] <= b]
-        if e:
-            k = bisect.bisect_right(tt, a + 1e-9) - 1
-            windows.append({"from_s": a, "to_s": b, "m_true_kg": mm[max(k, 0)],
-                            "max_err_m": max(e), "mean_err_m": sum(e) / len(e)})
+    edges = [t0] + [ts for ts, _ in steps if t0 < ts < t1] + [t1 + 1e-9]
+    tr_t = [t[i] for i in track]
+    windows = mass_phases(tr_t, [cols["err_m"][i] for i in track],
+                          [cols["m_hat_kg"][i] for i in track], [m_true[i] for i in track],
+                          edges)
     res: dict[str, Any] = {
         "mass_steps": [{"t_s": ts, "mass_kg": m} for ts, m in steps],
         "phases": windows,

@@ -16,6 +16,7 @@ from typing import Any
 from offboard.cli import configs_dir
 from offboard.config import load_mission
 from offboard.log import write_csv, write_json
+from offboard.summary import mass_phases
 from offboard_lab import plots
 from sitl.offline import FlightRecord, lyapunov_residual, simulate, simulate_continuous
 from sitl.plantconfig import load_plant
@@ -30,24 +31,6 @@ SCENARIOS = {
 }
 PAPER_BOUND_CASE_I_N = 5.04
 PAPER_BOUND_CASE_II_N = 5.16
-
-
-def _phase_stats(rec: FlightRecord, edges: list[float]) -> list[dict[str, Any]]:
-    """Per mass phase: peak error after the step, steady error at the end of the phase."""
-    t, e, m, mt = (rec.columns[k] for k in ("t_s", "err_m", "m_hat_kg", "m_true_kg"))
-    out = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        idx = [i for i, tt in enumerate(t) if a <= tt < b]
-        if not idx:
-            continue
-        tail = [e[i] for i in idx if t[i] >= b - 5.0]
-        out.append({
-            "t_from_s": a, "t_to_s": b, "m_true_kg": mt[idx[-1]],
-            "max_err_m": max(e[i] for i in idx),
-            "end_mean_err_m": sum(tail) / len(tail),
-            "m_hat_end_kg": m[idx[-1]],
-        })
-    return out
 
 
 def run(out_dir: str | Path, lyapunov_s: float = 8.0, lyapunov_dt_s: float = 2e-4,
@@ -67,7 +50,9 @@ def run(out_dir: str | Path, lyapunov_s: float = 8.0, lyapunov_dt_s: float = 2e-
         s["plant"] = pfile
         if name.startswith("cargo"):
             edges = [0.0] + [ev.t_s for ev in plant.params.events] + [mission.duration_s + 1e-9]
-            s["phases"] = _phase_stats(rec, edges)
+            c = rec.columns
+            s["phases"] = mass_phases(c["t_s"], c["err_m"], c["m_hat_kg"], c["m_true_kg"],
+                                      edges)
         summary[name] = s
         write_csv(out / f"{name}.csv", rec.columns, every=log_every)
 
@@ -182,7 +167,8 @@ def report(s: dict[str, Any]) -> str:
         f"5.16 | {yes(round(cii['thrust_bound_paper_n'], 2) == PAPER_BOUND_CASE_II_N)} |",
         f"| Case ii: T never exceeds (28) | max T = {cii['max_thrust_n']:.3f} N "
         f"| {yes(cii['thrust_within_paper_bound'])} |",
-        f"| Rigorous bound (docs/controller.md) holds | case i {ci['thrust_bound_rigorous_n']:.3f} N, "
+        f"| Rigorous bound (docs/controller.md) holds "
+        f"| case i {ci['thrust_bound_rigorous_n']:.3f} N, "
         f"case ii {cii['thrust_bound_rigorous_n']:.3f} N "
         f"| {yes(ci['thrust_within_rigorous_bound'] and cii['thrust_within_rigorous_bound'])} |",
         "| Cargo, adaptive: stable through 0.2 -> 0.25 -> 0.30 kg, m_hat follows (Fig. 5) | "
@@ -215,7 +201,8 @@ def report(s: dict[str, Any]) -> str:
         f"{ci['steady_offset_formula_m']:.4f} m for delta = {ci['delta']}; case i settles at "
         f"{ci['ss_mean_err_m']:.4f} m.",
         "- m_hat settles slightly above the true mass: it absorbs the vertical disturbance "
-        "(b_z = 0.3 m/s^2) while b1_hat adapts slowly (Lambda1 = 0.01), as docs/controller.md predicts "
+        "(b_z = 0.3 m/s^2) while b1_hat adapts slowly (Lambda1 = 0.01), as docs/controller.md "
+        "predicts "
         "(m (g + b_z) / (g + b1_hat_z)).",
         "- In the last cargo phase the true mass equals m_max, so the projection is active; it "
         "bounds hbar(Delta1_hat), not the raw state.",

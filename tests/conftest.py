@@ -1,15 +1,20 @@
-"""Shared fixtures: paths to the bundled configs."""
+"""Test selection: the flights (processes over loopback, offline closed loops of whole
+missions, fresh venvs) are marked ``slow``, so ``pytest -m "not slow"`` runs the pure
+and config tests alone in well under a minute. Every test has a timeout (pyproject's
+``timeout``; a module may set a longer one)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-CONFIGS = ROOT / "configs"
+# modules whose every test flies (or installs); the rest are fast unless marked
+SLOW_MODULES = frozenset({
+    "test_e2e", "test_logs_survive", "test_safety", "test_signing", "test_fuzz",
+    "test_faults", "test_sitl_link", "test_sitl_mavsdk", "test_closed_loop", "test_install",
+})
 
 
-@pytest.fixture
-def configs() -> Path:
-    return CONFIGS
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.module is not None and item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
