@@ -178,6 +178,24 @@ def _reference_scan(traj: Any, t0: float, t1: float, g: float, n: int,
     return tilt, t_tilt, breach
 
 
+def sampling_refusal(p: Any, rate_hz: float) -> str | None:
+    """Why ``controller.delta`` is below the sampling limit with margin at ``rate_hz``
+    (``delta < SAMPLING_MARGIN x 0.69 g / f_c``), or None. The one place of the rule: the
+    check before flight uses the mission's rate, the state machine the rate the autopilot
+    actually grants."""
+    g = p.g_m_s2
+    delta_min = p.sampling_delta_min(rate_hz)
+    need = SAMPLING_MARGIN * delta_min
+    if p.delta >= need:
+        return None
+    rate_need = SAMPLING_MARGIN * 0.69 * g / p.delta
+    return (f"controller.delta = {p.delta:g} m/s is below the sampling limit with margin "
+            f"{SAMPLING_MARGIN:g} x 0.69 g / f_c = {SAMPLING_MARGIN:g} x 0.69 x {g:g} / "
+            f"{rate_hz:g} Hz = {need:.4f} m/s (delta_min = {delta_min:.4f}): "
+            f"{_SAMPLING_WHY}; raise delta to at least {need:.4f} or the rate to at least "
+            f"{rate_need:.0f} Hz")
+
+
 def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
           start_pos_ned_m: Vec3 | None = None, n_samples: int | None = None) -> PreflightReport:
     """Evaluate ``mission`` before flight; see the module docstring for the rules.
@@ -255,15 +273,9 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
                 f"landing.duration_s = {mission.landing.duration_s:g} s")
 
     delta_min = p.sampling_delta_min(mission.rate_hz)
-    need = SAMPLING_MARGIN * delta_min
-    if p.delta < need:
-        rate_need = SAMPLING_MARGIN * 0.69 * g / p.delta
-        reasons.append(
-            f"controller.delta = {p.delta:g} m/s is below the sampling limit with margin "
-            f"{SAMPLING_MARGIN:g} x 0.69 g / f_c = {SAMPLING_MARGIN:g} x 0.69 x {g:g} / "
-            f"{mission.rate_hz:g} Hz = {need:.4f} m/s (delta_min = {delta_min:.4f}): "
-            f"{_SAMPLING_WHY}; raise delta to at least {need:.4f} or the rate to at least "
-            f"{rate_need:.0f} Hz")
+    why = sampling_refusal(p, mission.rate_hz)
+    if why is not None:
+        reasons.append(why)
 
     for what, v in (("trajectory", dm["max_vel_m_s"]), ("takeoff/landing", pdm["max_vel_m_s"])):
         if v > safety.max_speed_m_s:

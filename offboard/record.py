@@ -12,7 +12,6 @@ from typing import Any
 
 from offboard.control.backstepping import ControllerParams
 from offboard.geometry import rot_to_euler
-from offboard.summary import TRACK, FlightStats, flight_summary
 from offboard.trajectory import Trajectory, max_gravity_minus_acc
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
@@ -86,19 +85,3 @@ def thrust_bounds(params: ControllerParams, traj: Trajectory, t0_s: float, t1_s:
     m = max_gravity_minus_acc(traj, t0_s, t1_s, params.g_m_s2, n=4000)
     return (params.thrust_bound_paper_n(m["inf_norm"]),
             params.thrust_bound_rigorous_n(m["two_norm"]))
-
-
-def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
-              bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str
-              ) -> dict[str, Any]:
-    """The :func:`offboard.summary.flight_summary` of a whole record (its rows are all
-    tracking unless it has a ``phase`` column, as the offline simulator's)."""
-    c = rec.columns
-    stats = FlightStats()
-    phases = c.get("phase") or [TRACK] * len(c["t_s"])
-    for t, ph, e, thr, mh, mt in zip(c["t_s"], phases, c["err_m"], c["thrust_n"],
-                                     c["m_hat_kg"], c["m_true_kg"]):
-        stats.add(t, int(ph), e, thr, mh, mt)
-    return flight_summary(stats, duration_planned_s=duration_s, rate_hz=rate_hz, output=output,
-                          bound_paper_n=bound_paper, bound_rigorous_n=bound_rigorous,
-                          thrust_clips=thrust_clips, exit_reason=exit_reason)

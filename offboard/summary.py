@@ -19,7 +19,10 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
+
+from offboard.record import CSV_COLUMNS, FlightRecord
 
 PHASE_CODES = {"hold_start": 0, "takeoff": 1, "track": 2, "descend": 3, "idle": -1}
 TRACK = PHASE_CODES["track"]
@@ -66,11 +69,42 @@ class Quantiles:
         return self.max
 
 
-class FlightStats:
-    """Streaming statistics of one flight's logged rows (see the module docstring)."""
+@dataclass(frozen=True)
+class VerdictLimits:
+    """When a flight that ran its plan to the end still did not fly it (README, "Verdicts").
 
-    def __init__(self, steady_window_s: float = 10.0, conv_threshold_m: float = 0.1) -> None:
+    Over the tracking phase: the steady error (last 10 s) above ``max_ss_err_m``; the mass
+    estimate at a projection bound (within 0.5 %) more than ``max_pinned_share`` of the
+    time; the rate command at its clip more than ``max_clip_share`` of the time (a limit
+    cycle the clip hides); the vehicle's mean height above its start below
+    ``min_height_ratio`` of the reference's (it never left the ground)."""
+
+    max_ss_err_m: float = 0.1
+    max_pinned_share: float = 0.5
+    max_clip_share: float = 0.05
+    min_height_ratio: float = 0.5
+
+
+_C = {name: i for i, name in enumerate(CSV_COLUMNS)}
+_T, _Z, _ZD, _ERR = _C["t_s"], _C["z_m"], _C["zd_m"], _C["err_m"]
+_ROLL, _PITCH, _P, _Q, _R = (_C[k] for k in ("roll_rad", "pitch_rad", "p_rad_s", "q_rad_s",
+                                            "r_rad_s"))
+_THRUST, _WX, _WY = _C["thrust_n"], _C["wx_cmd_rad_s"], _C["wy_cmd_rad_s"]
+_M_HAT, _M_TRUE = _C["m_hat_kg"], _C["m_true_kg"]
+
+
+class FlightStats:
+    """Streaming statistics of one flight's logged rows (see the module docstring).
+
+    ``m_bounds_kg``: the mission's mass range (pinned estimate); ``rate_clip_rad_s``: the
+    rate command's clip (None: no clip); ``ground_z_m``: the start ground's NED z (None
+    offline: no ground, no height criterion)."""
+
+    def __init__(self, *, m_bounds_kg: tuple[float, float] | None = None,
+                 rate_clip_rad_s: float | None = None, ground_z_m: float | None = None,
+                 steady_window_s: float = 10.0, conv_threshold_m: float = 0.1) -> None:
         self.window_s, self.conv_m = steady_window_s, conv_threshold_m
+        self.m_bounds, self.clip, self.ground_z = m_bounds_kg, rate_clip_rad_s, ground_z_m
         self.rows = 0
         self.t_first: float | None = None
         self.t_last: float | None = None
@@ -82,6 +116,13 @@ class FlightStats:
         self.track_t1: float | None = None
         self.track_max_err = -math.inf
         self.track_m_hat = math.nan
+        self.pinned = 0
+        self.clipped = 0
+        self.tilt2 = 0.0
+        self.rate2 = 0.0
+        self.height = 0.0
+        self.ref_height = 0.0
+        self.max_height = -math.inf
         self._window: deque[tuple[float, float]] = deque()
         self._conv_t: float | None = 0.0
         self._bad = False
@@ -89,10 +130,11 @@ class FlightStats:
         self.latency_ms = Quantiles()
         self.horizon_ms = Quantiles()
 
-    def add(self, t_s: float, phase: int, err_m: float, thrust_n: float, m_hat_kg: float,
-            m_true_kg: float = math.nan, latency_ms: float = math.nan,
+    def add(self, row: tuple, phase: int = TRACK, latency_ms: float = math.nan,
             horizon_ms: float = math.nan) -> None:
-        """One logged row (``phase`` a :data:`PHASE_CODES` value)."""
+        """One logged row (:data:`~offboard.record.CSV_COLUMNS` order; ``phase`` a
+        :data:`PHASE_CODES` value)."""
+        t_s, err_m, thrust_n = row[_T], row[_ERR], row[_THRUST]
         self.rows += 1
         if self.t_first is None:
             self.t_first = t_s
@@ -102,7 +144,7 @@ class FlightStats:
                 self.thrust_max = thrust_n
             if self.thrust_min is None or thrust_n < self.thrust_min:
                 self.thrust_min = thrust_n
-        self.m_true_last = m_true_kg
+        self.m_true_last = row[_M_TRUE]
         self.latency_ms.add(latency_ms)
         self.horizon_ms.add(horizon_ms)
         if phase != TRACK:
@@ -111,7 +153,7 @@ class FlightStats:
         if self.track_t0 is None:
             self.track_t0 = t_s
         self.track_t1 = t_s
-        self.track_m_hat = m_hat_kg
+        m_hat = self.track_m_hat = row[_M_HAT]
         if err_m > self.track_max_err:
             self.track_max_err = err_m
         w = self._window
@@ -124,14 +166,29 @@ class FlightStats:
             self._bad = False
             self._conv_t = t_s - self.track_t0
         self._last_err = err_m
+        if self.m_bounds is not None and (m_hat >= self.m_bounds[1] * 0.995
+                                          or m_hat <= self.m_bounds[0] * 1.005):
+            self.pinned += 1
+        if self.clip is not None and max(abs(row[_WX]), abs(row[_WY])) >= self.clip * 0.999:
+            self.clipped += 1
+        c = math.cos(row[_ROLL]) * math.cos(row[_PITCH])
+        self.tilt2 += math.acos(max(-1.0, min(1.0, c))) ** 2
+        self.rate2 += row[_P] ** 2 + row[_Q] ** 2 + row[_R] ** 2
+        if self.ground_z is not None:
+            h = self.ground_z - row[_Z]
+            self.height += h
+            self.ref_height += self.ground_z - row[_ZD]
+            if h > self.max_height:
+                self.max_height = h
 
     def summary(self) -> dict[str, Any]:
-        """The error, thrust and estimate fields of ``summary.json``."""
+        """The error, attitude, thrust and estimate fields of ``summary.json``."""
         s: dict[str, Any] = {"duration_s": 0.0 if self.t_last is None
                              else round(self.t_last - (self.t_first or 0.0), 6)}
         s["max_thrust_n"], s["min_thrust_n"] = self.thrust_max, self.thrust_min
         s["m_true_final_kg"] = self.m_true_last
-        if not self.track_rows:
+        n = self.track_rows
+        if not n:
             return s
         errs = [e for _, e in self._window]
         s.update({
@@ -141,8 +198,43 @@ class FlightStats:
             "max_err_m": self.track_max_err,
             "t_conv_s": self._conv_t if self._last_err < self.conv_m else None,
             "m_hat_final_kg": self.track_m_hat,
+            "tilt_rms_deg": math.degrees(math.sqrt(self.tilt2 / n)),
+            "body_rate_rms_rad_s": math.sqrt(self.rate2 / n),
+            "m_hat_pinned_share": self.pinned / n if self.m_bounds is not None else None,
+            "rate_clip_share": self.clipped / n if self.clip is not None else None,
         })
+        if self.ground_z is not None:
+            s["mean_height_m"] = self.height / n
+            s["mean_ref_height_m"] = self.ref_height / n
+            s["max_height_m"] = self.max_height
         return s
+
+
+def verdict(s: dict[str, Any], limits: VerdictLimits) -> list[str]:
+    """Why a flight that ran its plan did not fly it (empty: it did); see
+    :class:`VerdictLimits`. ``s`` is :meth:`FlightStats.summary`'s output."""
+    if "ss_mean_err_m" not in s:
+        return ["no tracking phase was flown"]
+    out = []
+    ref_h = s.get("mean_ref_height_m")
+    if ref_h is not None and ref_h > 0.2 and s["mean_height_m"] < limits.min_height_ratio * ref_h:
+        out.append(f"the vehicle never left the ground: mean height {s['mean_height_m']:.2f} m "
+                   f"(max {s['max_height_m']:.2f} m) while the reference flew at "
+                   f"{ref_h:.2f} m")
+    if not s["ss_mean_err_m"] <= limits.max_ss_err_m:
+        out.append(f"the tracking error did not converge: {s['ss_mean_err_m']:.3f} m mean over "
+                   f"the last 10 s of tracking (limit {limits.max_ss_err_m:g} m)")
+    pin = s.get("m_hat_pinned_share")
+    if pin is not None and pin > limits.max_pinned_share:
+        out.append(f"m_hat sat at a projection bound {100 * pin:.0f} % of the tracking time "
+                   f"(limit {100 * limits.max_pinned_share:.0f} %): the mass range or the "
+                   f"thrust scale is wrong")
+    clip = s.get("rate_clip_share")
+    if clip is not None and clip > limits.max_clip_share:
+        out.append(f"the rate command sat at its clip {100 * clip:.0f} % of the tracking time "
+                   f"(limit {100 * limits.max_clip_share:.0f} %): a limit cycle "
+                   f"(tilt RMS {s['tilt_rms_deg']:.1f} deg)")
+    return out
 
 
 def thrust_verdict(max_thrust_n: float | None, bound_paper_n: float,
@@ -233,10 +325,35 @@ def score_against_truth(cols: dict[str, list[float]], truth: dict[str, list[floa
 
 def flight_summary(stats: FlightStats, *, duration_planned_s: float, rate_hz: float,
                    output: str, bound_paper_n: float, bound_rigorous_n: float,
-                   thrust_clips: int, exit_reason: str) -> dict[str, Any]:
-    """The summary of one flight, the same for ``run``, ``simulate``, ``demo`` and ``repro``."""
+                   thrust_clips: int, exit_reason: str,
+                   limits: VerdictLimits | None = None) -> dict[str, Any]:
+    """The summary of one flight, the same for ``run``, ``simulate``, ``demo`` and ``repro``.
+
+    A flight whose plan ran to the end (``exit_reason`` "completed...") but that fails the
+    :func:`verdict` gets ``exit_reason`` "not flown as planned: ..." and ``flown: false``."""
     s = stats.summary()
+    failures = verdict(s, limits or VerdictLimits())
+    if exit_reason.startswith("completed") and failures:
+        exit_reason = "not flown as planned: " + "; ".join(failures)
     s.update({"duration_planned_s": duration_planned_s, "controller_rate_hz": rate_hz,
-              "output": output, "thrust_clips": thrust_clips, "exit_reason": exit_reason})
+              "output": output, "thrust_clips": thrust_clips, "exit_reason": exit_reason,
+              "verdict_failures": failures, "flown": not failures})
     s.update(thrust_verdict(s["max_thrust_n"], bound_paper_n, bound_rigorous_n))
     return s
+
+
+def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
+              bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str,
+              *, m_bounds_kg: tuple[float, float] | None = None,
+              rate_clip_rad_s: float | None = None,
+              limits: VerdictLimits | None = None) -> dict[str, Any]:
+    """:func:`flight_summary` of a whole record (the offline simulator's: every row is
+    tracking unless it has a ``phase`` column)."""
+    c = rec.columns
+    stats = FlightStats(m_bounds_kg=m_bounds_kg, rate_clip_rad_s=rate_clip_rad_s)
+    phases = c.get("phase") or [TRACK] * len(c["t_s"])
+    for row, ph in zip(zip(*(c[k] for k in CSV_COLUMNS)), phases):
+        stats.add(row, int(ph))
+    return flight_summary(stats, duration_planned_s=duration_s, rate_hz=rate_hz, output=output,
+                          bound_paper_n=bound_paper, bound_rigorous_n=bound_rigorous,
+                          thrust_clips=thrust_clips, exit_reason=exit_reason, limits=limits)

@@ -126,7 +126,11 @@ def _print_table(s: dict[str, Any], sc: dict[str, Any], wall: float, out: Path,
         f"offboard demo: {autopilot.upper()} SITL ({mode}), {output} output at {rate_hz:g} Hz"
         f" -> {s.get('exit_reason')}",
         f"  tracking error, last 10 s   mean {_f(s.get('ss_mean_err_m'))} m, "
-        f"max {_f(s.get('ss_max_err_m'))} m",
+        f"max {_f(s.get('ss_max_err_m'))} m; against the SITL's truth mean "
+        f"{_f(sc.get('truth_ss_mean_err_m'))} m",
+        f"  attitude while tracking     tilt RMS {_f(s.get('tilt_rms_deg'), '.1f')} deg, rate "
+        f"command at its clip {_f(100 * (s.get('rate_clip_share') or 0.0), '.1f')} %, m_hat at "
+        f"a bound {_f(100 * (s.get('m_hat_pinned_share') or 0.0), '.1f')} %",
     ]
     ph = sc.get("phases", [])
     if ph:

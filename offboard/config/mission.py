@@ -232,6 +232,17 @@ SAFETY_SCHEMA: Schema = {
                              doc="re-enter offboard when the autopilot leaves it on its own"),
 }
 
+VERDICT_SCHEMA: Schema = {
+    "max_ss_err_m": _f(0.1, 0.0, 100.0, lo_open=True, unit="m",
+                       doc="steady tracking error (last 10 s of tracking) above this: not flown"),
+    "max_pinned_share": _f(0.5, 0.0, 1.0, unit="",
+                           doc="share of tracking with m_hat at a projection bound above this"),
+    "max_clip_share": _f(0.05, 0.0, 1.0, unit="",
+                         doc="share of tracking with the rate command at its clip above this"),
+    "min_height_ratio": _f(0.5, 0.0, 1.0, unit="",
+                           doc="mean height over the reference's below this: never took off"),
+}
+
 MISSION_SCHEMA: Schema = {
     "name": Spec("str", "mission"),
     "description": Spec("str", "", nullable=True),
@@ -246,6 +257,7 @@ MISSION_SCHEMA: Schema = {
     "prime_s": _f(1.5, 1.0, 60.0, unit="s",
                   doc="how long setpoints stream before the switch to the offboard mode"),
     "safety": SAFETY_SCHEMA,
+    "verdict": VERDICT_SCHEMA,
 }
 
 
@@ -379,10 +391,12 @@ class Mission:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     latency_compensation: str = "off"  # "auto" | "off" | "fixed" (rate output only)
     latency_s: float = 0.0  # the horizon when "fixed"
+    verdict: Any = None  # offboard.summary.VerdictLimits (None: its defaults)
 
 
 def _build_mission(d: dict[str, Any], file: str) -> Mission:
     from offboard.control.backstepping import ControllerParams
+    from offboard.summary import VerdictLimits
 
     c, v = d["controller"], d["vehicle"]
     cross_check(file, "vehicle.m_max_kg", v["m_max_kg"], v["m_max_kg"] > v["m_min_kg"],
@@ -435,6 +449,7 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
         safety=_build_safety(d["safety"], file),
         latency_compensation=c["rate_output"]["latency_compensation"],
         latency_s=c["rate_output"]["latency_s"],
+        verdict=VerdictLimits(**d["verdict"]),
     )
 
 

@@ -137,6 +137,10 @@ from offboard.mission.actions import (
 from offboard.mission.observe import AutopilotVersion, Observation
 from offboard.mission.plan import ReferencePlan, build_reference_plan
 from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
+from offboard.preflight import check, sampling_refusal
+
+RATE_WAIT_S = 2.0  # WAIT_STATE waits this long at most for the stream's measured rate
+GRANTED_RATE_TOL = 0.9  # a stream below this share of the asked rate is a shortfall
 
 if TYPE_CHECKING:
     from offboard.config import Mission
@@ -220,8 +224,6 @@ class MissionFSM:
     def __init__(self, mission: Mission, preflight: PreflightReport | None = None,
                  options: FsmOptions | None = None) -> None:
         if preflight is None:
-            from offboard.preflight import check
-
             preflight = check(mission)
         self.mission = mission
         self.preflight = preflight
@@ -547,7 +549,10 @@ class MissionFSM:
         self._enter(Phase.WAIT_STATE)
 
     def _on_wait_state(self) -> None:
-        if self._fresh() and self._obs.pos_ned_m is not None:
+        o = self._obs
+        # wait for the stream's rate too (RATE_WINDOW states), at most RATE_WAIT_S
+        if self._fresh() and o.pos_ned_m is not None and (
+                o.state_rate_hz is not None or self._now - self._since > RATE_WAIT_S):
             self._enter(Phase.PREFLIGHT)
             return
         if self._now - self._since > self.opts.wait_state_timeout_s:
@@ -570,6 +575,17 @@ class MissionFSM:
         if why:
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + why)
             return
+        granted = o.state_rate_hz
+        if granted is not None and granted < GRANTED_RATE_TOL * self.mission.rate_hz:
+            why = sampling_refusal(self.mission.controller, granted)
+            if why:
+                self._fail(Outcome.PREFLIGHT_REFUSED, f"preflight refused: the autopilot "
+                           f"streams the state at {granted:.0f} Hz, not the "
+                           f"{self.mission.rate_hz:g} Hz asked, and at {granted:.0f} Hz {why}")
+                return
+            self._events.append(f"warning: the autopilot streams the state at {granted:.0f} Hz, "
+                                f"not the {self.mission.rate_hz:g} Hz asked; the controller "
+                                f"runs at {granted:.0f} Hz (dt from the state times)")
         if o.is_armed():
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: the vehicle is already "
                        "armed; this app only takes off from a disarmed vehicle on the ground")

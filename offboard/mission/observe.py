@@ -8,6 +8,7 @@ caller; messages are duck-typed (anything with ``get_type()`` and pymavlink's fi
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -15,6 +16,8 @@ from typing import NamedTuple
 from offboard.geometry import yaw_of
 from offboard.link.protocol import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED
 from offboard.types import Vec3, VehicleState
+
+RATE_WINDOW = 20  # state intervals behind the measured stream rate
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,7 @@ class Observation:
     yaw_rad: float | None = None
     landed_state: int | None = None
     armed: bool | None = None  # None: from heartbeat.base_mode
+    state_rate_hz: float | None = None  # the state stream's rate, measured (vehicle clock)
     interrupt_requested: bool = False
     safety_violation: str | None = None
 
@@ -92,6 +96,8 @@ class ObservationBuilder:
         self.landed_state: int | None = None
         self.interrupt_requested = False
         self.safety_violation: str | None = None
+        self._state_dts: deque[float] = deque(maxlen=RATE_WINDOW)
+        self.state_rate_hz: float | None = None
         self._acks: list[tuple[int, int]] = []
         self._params: dict[str, float] = {}
 
@@ -111,6 +117,12 @@ class ObservationBuilder:
         self.landed_state = int(landed_state)
 
     def on_state(self, state: VehicleState, rx_s: float) -> None:
+        """A new state; its vehicle time also measures the stream's rate: the median of the
+        last :data:`RATE_WINDOW` intervals, once there are that many."""
+        if self.state is not None and state.t_s > self.state.t_s:
+            self._state_dts.append(state.t_s - self.state.t_s)
+            if len(self._state_dts) == RATE_WINDOW:
+                self.state_rate_hz = 1.0 / sorted(self._state_dts)[RATE_WINDOW // 2]
         self.state, self.state_rx_s = state, rx_s
 
     def observe(self, msg: object, rx_s: float) -> bool:
@@ -166,6 +178,7 @@ class ObservationBuilder:
             state_time_s=None if st is None else st.t_s, state_rx_s=self.state_rx_s,
             pos_ned_m=None if st is None else st.pos_ned_m, yaw_rad=yaw,
             landed_state=self.landed_state, interrupt_requested=self.interrupt_requested,
+            state_rate_hz=self.state_rate_hz,
             safety_violation=self.safety_violation,
         )
         self._acks.clear()

@@ -17,15 +17,15 @@ from offboard.summary import PHASE_CODES, FlightStats
 
 LINK_COLUMNS = ("phase", "latency_ms", "dt_s", "horizon_ms")
 FLUSH_S = 0.08
-_ERR, _THRUST, _M_HAT = (CSV_COLUMNS.index(c) for c in ("err_m", "thrust_n", "m_hat_kg"))
+_ERR = CSV_COLUMNS.index("err_m")
 
 
 class FlightLog:
     """The live flight's CSV writer and its streaming statistics."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, stats: FlightStats) -> None:
         self.csv = CsvLogWriter(path, (*CSV_COLUMNS, *LINK_COLUMNS))
-        self.stats = FlightStats()
+        self.stats = stats
         self.last_err_m = math.nan
         self._last_flush = time.monotonic()
 
@@ -36,8 +36,7 @@ class FlightLog:
         row = (*make_row(st, ref_pos, cmd, status, math.nan), code, latency_ms, dt_s,
                horizon_ms)
         self.last_err_m = row[_ERR]
-        self.stats.add(row[0], code, row[_ERR], row[_THRUST], row[_M_HAT],
-                       latency_ms=latency_ms, horizon_ms=horizon_ms)
+        self.stats.add(row, code, latency_ms, horizon_ms)
         self.csv.write(row)
 
     def flush_due(self) -> bool:

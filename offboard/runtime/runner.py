@@ -47,8 +47,9 @@ from offboard.record import thrust_bounds
 from offboard.runtime.flightlog import FlightLog
 from offboard.runtime.latency import RttProbe
 from offboard.runtime.setpoints import SetpointSender
+from offboard.runtime.stategate import StateGate
 from offboard.runtime.status import StatusLine
-from offboard.summary import flight_summary
+from offboard.summary import FlightStats, flight_summary
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
 NVF_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT m_hat / z1_norm to the ground station
@@ -73,7 +74,6 @@ class LinkStats:
 
     missed_ticks: int = 0
     states_received: int = 0
-    states_skipped: int = 0
     setpoints_sent: int = 0
     tokens_sent: int = 0
     thrust_clips: int = 0
@@ -98,7 +98,6 @@ class Runner:
         self.setpoints: SetpointSender | None = None
         self.state: VehicleState | None = None
         self.state_rx_wall: float | None = None
-        self.prev_state_t: float | None = None
         self.plan: Any = None
         self.exit_reason = "not started"
         self.exit_code = 1
@@ -123,6 +122,8 @@ class Runner:
                           if self.latency_mode != "off" else None)
         self.rtt = RttProbe()
         self.horizon_s = 0.0  # the horizon of the last tick
+        self._lock0: tuple[float, float] | None = None  # lockstep: (clock, vehicle time)
+        self.gate = StateGate()
 
     # ------------------------------------------------------------------ setup
     def _open(self) -> None:
@@ -130,7 +131,10 @@ class Runner:
                          tlog_path=str(self.out / "telemetry.tlog"),
                          signing_key=self.opts.signing_key)
         self.setpoints = SetpointSender(self.link, self.mission)
-        self.flightlog = FlightLog(self.out / "flight.csv")
+        c = self.mission.controller
+        self.flightlog = FlightLog(self.out / "flight.csv", FlightStats(
+            m_bounds_kg=(c.m_min_kg, c.m_max_kg),
+            rate_clip_rad_s=c.rate_clip_rad_s if c.output == "rate" else None))
 
     def _install_signals(self) -> None:
         def on_signal(signum: int, _frame: Any) -> None:
@@ -201,6 +205,7 @@ class Runner:
             if self.machine.done:
                 self.exit_code = self.machine.exit_code or 0
                 self.exit_reason = self.machine.exit_reason
+                self.exit_reason += self.gate.note()
                 return
             self._maybe_flush()
 
@@ -212,7 +217,7 @@ class Runner:
         if t == "ODOMETRY":
             st = odometry_to_state(m)
             if st is None:
-                self.stats.states_skipped += 1
+                self._reject("invalid: a non-finite field, an unknown frame or a bad quaternion")
                 return False
             self.stats.states_received += 1
             self._tick(st, t_rx, m.time_usec)
@@ -225,13 +230,17 @@ class Runner:
         return False
 
     def _clock(self) -> float:
-        """The machine's clock: the vehicle's state time once it flows, else wall time."""
-        if self.state is not None:
-            return self.state.t_s + (time.monotonic() - (self.state_rx_wall or 0.0))
-        return time.monotonic() - self._wall0
+        """The one clock of every timeout and interval, whatever the vehicle's clock reads:
+        monotonic wall time since the start. In lockstep, time is the simulator's: from the
+        first state on the clock advances by the vehicle's time (continuous, offset to the
+        wall time of that first state) plus the wall time since the latest state."""
+        now = time.monotonic()
+        if self._lock0 is None or self.state is None or self.state_rx_wall is None:
+            return now - self._wall0
+        return self._lock0[0] + (self.state.t_s - self._lock0[1]) + (now - self.state_rx_wall)
 
     def _step_machine(self, st: VehicleState | None) -> Step:
-        now = st.t_s if st is not None else self._clock()
+        now = self._clock()
         state_age = (time.monotonic() - self.state_rx_wall) if self.state_rx_wall else None
         step = self.machine.step(self.obs.build(now, st, state_age))
         for action in step.actions:
@@ -240,18 +249,27 @@ class Runner:
             self._event(ev)
         return step
 
+    def _reject(self, why: str) -> None:
+        if self.gate.reject(why):
+            self._event(f"state rejected ({why}); counted in summary.json states_rejected")
+
     def _tick(self, st: VehicleState, t_rx: float, stamp_us: int) -> None:
-        if self.prev_state_t is not None and st.t_s <= self.prev_state_t:
-            self.stats.states_skipped += 1
+        now = time.monotonic()
+        why = self.gate.check(st, now)
+        if why is not None:
+            if why != "duplicate":
+                self._reject(why)
             return
-        period = 1.0 / self.mission.rate_hz
-        dt = period if self.prev_state_t is None else st.t_s - self.prev_state_t
-        if self.prev_state_t is not None and dt > 1.5 * period and self.machine.streaming:
+        if self.opts.lockstep and self._lock0 is None:
+            self._lock0 = (self._clock(), st.t_s)
+        step_s = self.gate.accept(st, now)
+        period = 1.0 / min(self.mission.rate_hz, self.obs.state_rate_hz or math.inf)
+        dt = period if step_s is None else step_s
+        if step_s is not None and dt > 1.5 * period and self.machine.streaming:
             self.stats.missed_ticks += int(round(dt / period)) - 1
         dt = min(max(dt, 0.1 * period), 4.0 * period)
-        self.prev_state_t = st.t_s
         self.state = st
-        self.state_rx_wall = now = time.monotonic()
+        self.state_rx_wall = now
         if self.latency_mode == "auto" and not self.opts.lockstep and self.rtt.due(now):
             self._probe_rtt(now)  # only while states flow: a silent link gets nothing but HB
         if self.machine.streaming and self.obs.safety_violation is None:
@@ -275,6 +293,8 @@ class Runner:
                                              else TorqueCommand(0.0, (0.0, 0.0, 0.0)))
         if phase in (None, "idle") or step.plan is None:
             return zero, None, None
+        if self.plan is None and self.flightlog is not None:
+            self.flightlog.stats.ground_z = step.plan.ground_ned_m[2]
         self.plan = step.plan
         ref = step.plan.update(st.t_s)
         h = self.horizon_s = self._horizon() if self._airborne(phase) else 0.0
@@ -419,7 +439,9 @@ class Runner:
                                     rate_hz=m.rate_hz, output=m.controller.output,
                                     bound_paper_n=bp, bound_rigorous_n=br,
                                     thrust_clips=self.stats.thrust_clips,
-                                    exit_reason=self.exit_reason))
+                                    exit_reason=self.exit_reason, limits=m.verdict))
+            if self.exit_code == 0 and not s["flown"]:
+                self.exit_code, self.exit_reason = 1, s["exit_reason"]
         lat = fl.stats.latency_ms if fl is not None else None
         hor = fl.stats.horizon_ms if fl is not None else None
         st = self.stats
@@ -436,7 +458,10 @@ class Runner:
             "missed_ticks": st.missed_ticks,
             "setpoints_sent": st.setpoints_sent,
             "states_received": st.states_received,
-            "states_skipped": st.states_skipped,
+            "states_skipped": self.gate.skipped,
+            "states_rejected": self.gate.rejected,
+            "state_rate_requested_hz": m.rate_hz,
+            "state_rate_hz": self.obs.state_rate_hz,
             "tokens_sent": st.tokens_sent,
             "thrust_clips": st.thrust_clips,
             "torque_clips": st.torque_clips,
