@@ -73,7 +73,8 @@ class Quantiles:
 class VerdictLimits:
     """When a flight that ran its plan to the end still did not fly it (README, "Verdicts").
 
-    Over the tracking phase: the steady error (last 10 s) above ``max_ss_err_m``; the mass
+    Over the tracking phase: the error at its end (mean of the last
+    :data:`CONVERGED_WINDOW_S`) above ``max_ss_err_m``; the mass
     estimate at a projection bound (within 0.5 %) more than ``max_pinned_share`` of the
     time; the rate command at its clip more than ``max_clip_share`` of the time (a limit
     cycle the clip hides); the vehicle's mean height above its start below
@@ -84,6 +85,8 @@ class VerdictLimits:
     max_clip_share: float = 0.05
     min_height_ratio: float = 0.5
 
+
+CONVERGED_WINDOW_S = 2.0  # the end of tracking the convergence verdict looks at
 
 _C = {name: i for i, name in enumerate(CSV_COLUMNS)}
 _T, _Z, _ZD, _ERR = _C["t_s"], _C["z_m"], _C["zd_m"], _C["err_m"]
@@ -195,6 +198,8 @@ class FlightStats:
             "track_duration_s": (self.track_t1 or 0.0) - (self.track_t0 or 0.0),
             "ss_mean_err_m": sum(errs) / len(errs),
             "ss_max_err_m": max(errs),
+            "end_mean_err_m": _mean_since(self._window, (self.track_t1 or 0.0)
+                                          - CONVERGED_WINDOW_S),
             "max_err_m": self.track_max_err,
             "t_conv_s": self._conv_t if self._last_err < self.conv_m else None,
             "m_hat_final_kg": self.track_m_hat,
@@ -210,6 +215,11 @@ class FlightStats:
         return s
 
 
+def _mean_since(window: deque[tuple[float, float]], t0_s: float) -> float:
+    tail = [e for t, e in window if t >= t0_s]
+    return sum(tail) / len(tail) if tail else math.nan
+
+
 def verdict(s: dict[str, Any], limits: VerdictLimits) -> list[str]:
     """Why a flight that ran its plan did not fly it (empty: it did); see
     :class:`VerdictLimits`. ``s`` is :meth:`FlightStats.summary`'s output."""
@@ -221,9 +231,10 @@ def verdict(s: dict[str, Any], limits: VerdictLimits) -> list[str]:
         out.append(f"the vehicle never left the ground: mean height {s['mean_height_m']:.2f} m "
                    f"(max {s['max_height_m']:.2f} m) while the reference flew at "
                    f"{ref_h:.2f} m")
-    if not s["ss_mean_err_m"] <= limits.max_ss_err_m:
-        out.append(f"the tracking error did not converge: {s['ss_mean_err_m']:.3f} m mean over "
-                   f"the last 10 s of tracking (limit {limits.max_ss_err_m:g} m)")
+    if not s["end_mean_err_m"] <= limits.max_ss_err_m:
+        out.append(f"the tracking error did not converge: {s['end_mean_err_m']:.3f} m mean over "
+                   f"the last {CONVERGED_WINDOW_S:g} s of tracking (limit "
+                   f"{limits.max_ss_err_m:g} m; last 10 s: {s['ss_mean_err_m']:.3f} m)")
     pin = s.get("m_hat_pinned_share")
     if pin is not None and pin > limits.max_pinned_share:
         out.append(f"m_hat sat at a projection bound {100 * pin:.0f} % of the tracking time "

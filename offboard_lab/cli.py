@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -17,15 +18,26 @@ from offboard.cli import (
     EXIT_CONFIG,
     EXIT_FAIL,
     EXIT_OK,
+    Parser,
+    UsageError,
     _nonneg_ms,
-    _read_key,
-    _url_host,
     add_vehicle_commands,
+    check_out_dir,
+    check_out_file,
     cmd_check,
     cmd_run,
     configs_dir,
+    exit_code_of,
+    host_port,
+    link_url,
+    number_in,
+    parse_link_url,
     run_parsed,
+    shown,
+    split_host_port,
 )
+from offboard.config import ConfigError
+from offboard.link.keyfile import read_signing_key
 
 
 def cmd_simulate(a: argparse.Namespace) -> int:
@@ -37,8 +49,7 @@ def cmd_simulate(a: argparse.Namespace) -> int:
 
     mission = load_mission(a.mission)
     plant = load_plant(a.plant)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_out_dir(a.out, "--out")
     rec = simulate(mission, plant, duration_s=a.duration)
     rec.summary["mission"] = str(a.mission)
     rec.summary["plant"] = str(a.plant)
@@ -67,6 +78,7 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 def cmd_repro(a: argparse.Namespace) -> int:
     """The paper's Sec. V."""
+    check_out_dir(a.out, "--out")
     from offboard_lab import repro
 
     s = repro.run(a.out)
@@ -94,10 +106,16 @@ def cmd_sitl(a: argparse.Namespace) -> int:
     from sitl.plantconfig import autopilot_config, load_plant
     from sitl.server import Noise, ServerOptions, SitlServer, serve
 
-    for what, url in (("--connect", a.connect), ("--gcs", a.gcs), ("--bind", a.bind)):
-        host = _url_host(url)
+    # argparse checked the syntax of --connect, --gcs and --bind; the hosts must be on
+    # loopback unless --allow-remote
+    hosts = [("--connect", a.connect, parse_link_url(a.connect).host)]
+    if a.gcs is not None:
+        hosts.append(("--gcs", a.gcs, parse_link_url(a.gcs).host))
+    if a.bind not in (None, "", "none"):
+        hosts.append(("--bind", a.bind, split_host_port(a.bind, lo_port=0)[0]))
+    for what, url, host in hosts:
         if host is not None and not is_loopback(host) and not a.allow_remote:
-            print(f"error: {what} {url}: {host} is not a loopback address; the SITL binds "
+            print(f"error: {what} {shown(url)}: {host} is not a loopback address; the SITL binds "
                   f"loopback unless told otherwise (--allow-remote)", file=sys.stderr)
             return EXIT_CONFIG
     plant_cfg = load_plant(a.plant)
@@ -107,13 +125,26 @@ def cmd_sitl(a: argparse.Namespace) -> int:
     bind = None if a.bind in (None, "", "none") else a.bind
     if not a.connect.startswith("udpout:"):
         bind = None
+    truth_log = a.log if a.log is not None else raw["truth_log"]["path"]
+    if truth_log is not None:
+        try:
+            check_out_file(truth_log, "--log")
+        except UsageError as exc:
+            if a.log is not None:
+                raise
+            raise ConfigError(str(a.plant), "truth_log.path", truth_log, exc.why) from None
+    key = None
+    if a.signing_key_file is not None:
+        key = read_signing_key(a.signing_key_file)
+        print(f"offboard sitl: signing with the key in {a.signing_key_file}", file=sys.stderr,
+              flush=True)
     opts = ServerOptions(
         url=a.connect, bind=bind, gcs_url=a.gcs, lockstep=a.lockstep,
         lockstep_timeout_s=a.lockstep_timeout, speed=a.speed, duration_s=a.duration,
-        truth_log=a.log or raw["truth_log"]["path"], truth_rate_hz=raw["truth_log"]["rate_hz"],
+        truth_log=truth_log, truth_rate_hz=raw["truth_log"]["rate_hz"],
         physics_rate_hz=plant_cfg.physics_rate_hz,
         noise=Noise(nz["seed"], nz["pos_m"], nz["vel_m_s"], nz["att_rad"], nz["rate_rad_s"]),
-        signing_key=_read_key(a.signing_key_file) if a.signing_key_file else None,
+        signing_key=key,
         quiet=a.quiet,
         busy_poll_s=None if a.busy_poll_ms is None else a.busy_poll_ms / 1000.0,
     )
@@ -157,13 +188,29 @@ def cmd_run_plot(a: argparse.Namespace) -> int:
 
 def cmd_plot(a: argparse.Namespace) -> int:
     """PNG figures of a flight directory."""
+    d = Path(a.dir)
+    if not a.dir or not d.is_dir():
+        why = ("an empty path" if not a.dir else "does not exist"
+               if not os.path.lexists(d) else "is not a directory")
+        raise UsageError("DIR", a.dir, f"{why}; allowed a flight directory (with flight.csv)")
+    # what is read or written there must be a regular file: a FIFO would hang the read
+    for f in [d / n for n in ("flight.csv", "truth.csv", "summary.json")] + sorted(
+            d.glob("*.png")):
+        if os.path.lexists(f) and not f.is_file():
+            raise UsageError("DIR", a.dir, f"{f.name} is not a regular file: not read")
+    if not (d / "flight.csv").exists():
+        raise UsageError("DIR", a.dir, "has no flight.csv; allowed a directory written by "
+                                       "offboard run, simulate or demo")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise UsageError("DIR", a.dir, "is not writable (the figures go there)")
     from offboard_lab.flightplots import write_plots
 
     try:
-        files = write_plots(a.dir)
+        files = write_plots(d)
+    except KeyError as exc:
+        raise UsageError("DIR", a.dir, f"flight.csv has no column {exc}") from None
     except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        raise UsageError("DIR", a.dir, str(exc)) from None
     for f in files:
         print(f)
     return EXIT_OK
@@ -171,6 +218,7 @@ def cmd_plot(a: argparse.Namespace) -> int:
 
 def cmd_demo(a: argparse.Namespace) -> int:
     """The README's main job: the cargo flight over MAVLink against the bundled SITL."""
+    check_out_dir(a.out, "--out")
     from offboard_lab.demo import run_demo
 
     return run_demo(a.out, realtime=a.realtime, autopilot=a.autopilot,
@@ -186,15 +234,16 @@ def cmd_netem(a: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    p = argparse.ArgumentParser(prog="offboard", description=__doc__)
+    p = Parser(prog="offboard", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="fly a mission offline against a plant (no sockets)")
     s.add_argument("mission", help="mission YAML")
     s.add_argument("--plant", required=True, help="plant YAML")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--duration", type=float, default=None, help="override duration_s")
-    s.add_argument("--log-rate-hz", type=float, default=None,
+    s.add_argument("--duration", type=number_in(0.0, 86400.0, "s"), default=None,
+                   metavar="S", help="override duration_s (0 < S <= 86400)")
+    s.add_argument("--log-rate-hz", type=number_in(0.0, 1e6, "Hz"), default=None, metavar="HZ",
                    help="decimate flight.csv to this rate (default: every controller tick)")
     s.add_argument("--plot", action="store_true", help="also write PNG plots")
     s.set_defaults(func=cmd_simulate)
@@ -206,17 +255,19 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("sitl", help="run the bundled SITL: an emulated autopilot on MAVLink")
     q.add_argument("--plant", default=str(configs_dir() / "plants" / "demo.yaml"),
                    help="plant YAML (default: configs/plants/demo.yaml)")
-    q.add_argument("--connect", default="udpout:127.0.0.1:14540",
+    q.add_argument("--connect", default="udpout:127.0.0.1:14540", type=link_url, metavar="URL",
                    help="pymavlink URL of the companion link (default udpout:127.0.0.1:14540)")
-    q.add_argument("--bind", default="127.0.0.1:14580",
+    q.add_argument("--bind", default="127.0.0.1:14580", type=host_port, metavar="HOST:PORT",
                    help="source address for a udpout link (default 127.0.0.1:14580; 'none')")
-    q.add_argument("--gcs", default=None, help="second stream for a ground station, "
-                   "e.g. udpout:127.0.0.1:14550")
+    q.add_argument("--gcs", default=None, type=link_url, metavar="URL",
+                   help="second stream for a ground station, e.g. udpout:127.0.0.1:14550")
     tm = q.add_mutually_exclusive_group()
     tm.add_argument("--lockstep", action="store_true",
                     help="advance only after the companion answers each state")
-    tm.add_argument("--speed", type=float, default=1.0, help="real-time factor (default 1)")
-    q.add_argument("--lockstep-timeout", type=float, default=0.5,
+    tm.add_argument("--speed", type=number_in(0.0, 1000.0, "x real time"), default=1.0,
+                    metavar="X", help="real-time factor, 0 < X <= 1000 (default 1)")
+    q.add_argument("--lockstep-timeout", type=number_in(0.0, 3600.0, "s"), default=0.5,
+                   metavar="S",
                    help="wall seconds to wait for an answer in lockstep (default 0.5)")
     q.add_argument("--busy-poll-ms", type=_nonneg_ms, default=None, metavar="MS",
                    help="lockstep: spin this long for the answer before blocking "
@@ -224,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
                    help="dialect (default: the plant's autopilot.dialect)")
     q.add_argument("--log", default=None, help="truth log CSV (true state and mass)")
-    q.add_argument("--duration", type=float, default=None, help="stop after this sim time (s)")
+    q.add_argument("--duration", type=number_in(0.0, 1e9, "s"), default=None, metavar="S",
+                   help="stop after this sim time (s)")
     q.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key")
     q.add_argument("--quiet", action="store_true", help="no status lines on stderr")
     q.add_argument("--allow-remote", action="store_true",
@@ -264,11 +316,11 @@ def main(argv: list[str] | None = None) -> int:
         from offboard_lab import netem
 
         return int(netem.main(argv[1:]))
-    return run_parsed(build_parser().parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: a usage error exits 2 (one line), --help 0
+        return exit_code_of(exc)
+    return run_parsed(args)
 
 
 if __name__ == "__main__":

@@ -43,10 +43,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import heapq
 import ipaddress
 import json
 import math
+import os
 import random
 import select
 import signal
@@ -340,7 +342,9 @@ def format_counters(counters: dict[str, dict[str, int]]) -> str:
 # ---------------------------------------------------------------------- command line
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    from offboard.cli import Parser  # one-line usage errors, as the other commands
+
+    p = Parser(
         prog="offboard netem",
         description="Fault-injection UDP relay between the app and the SITL, on loopback "
                     "only. The SITL sends to --listen (offboard sitl --connect "
@@ -386,6 +390,36 @@ def config_from_args(a: argparse.Namespace) -> NetemConfig:
                        direction=a.direction)
 
 
+def open_stats(path: str) -> Any:
+    """Open ``--stats FILE`` for writing at the start (nothing written yet), so a path that
+    cannot be written is refused before relaying. Non-blocking open: a FIFO without a
+    reader is refused (ENXIO) instead of hanging. Raises :class:`NetemError`."""
+    if not path or path.endswith(("/", os.sep)):
+        raise NetemError(f"--stats {path!r}: allowed a file name")
+    if os.path.isdir(path):
+        raise NetemError(f"--stats {path!r}: is a directory; allowed a file name")
+    flags = (os.O_WRONLY | os.O_CREAT | getattr(os, "O_NONBLOCK", 0)
+             | getattr(os, "O_NOCTTY", 0))
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError as exc:
+        why = ("a FIFO with no reader" if exc.errno == errno.ENXIO
+               else exc.strerror or str(exc))
+        raise NetemError(f"--stats {path!r}: cannot be written ({why}); allowed a "
+                         f"writable file") from None
+    with contextlib.suppress(OSError, AttributeError):  # blocking writes from here on
+        os.set_blocking(fd, True)
+    return os.fdopen(fd, "w")
+
+
+def write_stats(f: Any, cfg: NetemConfig, counters: dict[str, dict[str, int]]) -> None:
+    """The counters as JSON into the file :func:`open_stats` opened (replacing it)."""
+    with f:
+        with contextlib.suppress(OSError):  # a device or pipe cannot be truncated
+            f.truncate(0)
+        json.dump({"config": asdict(cfg), "counters": counters}, f, indent=1)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``offboard netem ...``; returns the exit code (2 for a bad option)."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -394,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         a = build_parser().parse_args(args)
     except SystemExit as exc:  # argparse: usage errors exit 2, --help exits 0
-        return int(exc.code or 0)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     try:
         cfg = config_from_args(a)
         cfg.validate()
@@ -406,6 +440,14 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"error: netem: cannot bind {cfg.listen}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
+    stats = None
+    if a.stats is not None:
+        try:
+            stats = open_stats(a.stats)
+        except NetemError as exc:
+            relay.close()
+            print(f"error: netem: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     old: dict[int, Any] = {}
     with contextlib.suppress(ValueError):  # not in the main thread: no handlers
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -421,13 +463,16 @@ def main(argv: list[str] | None = None) -> int:
         counters = relay.run()
     finally:
         relay.close()
-        for sig, h in old.items():
+        for signum, h in old.items():
             with contextlib.suppress(ValueError, TypeError):
-                signal.signal(sig, h)
+                signal.signal(signum, h)
     print(format_counters(counters), flush=True)
-    if a.stats:
-        with open(a.stats, "w") as f:
-            json.dump({"config": asdict(cfg), "counters": counters}, f, indent=1)
+    if stats is not None:
+        try:
+            write_stats(stats, cfg, counters)
+        except OSError as exc:
+            print(f"error: netem: --stats {a.stats!r}: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_USAGE
     return EXIT_OK
 
 

@@ -18,6 +18,7 @@ from pymavlink import mavutil
 
 from offboard.config import load_mission
 from offboard.log import read_csv
+from offboard.runtime.flightlog import FlightLog
 from offboard.runtime.runner import Runner, RunOptions
 from offboard_lab.demo import free_udp_port, start_sitl, stop_child
 
@@ -76,16 +77,16 @@ def test_exception_in_loop_writes_summary(tmp_path: Path, monkeypatch: pytest.Mo
     app, sitl = free_udp_port(), free_udp_port()
     child = start_sitl(str(PLANT), app, sitl, lockstep=True, truth=tmp_path / "truth.csv",
                        autopilot="px4", duration_s=120.0)
-    orig = Runner._log
+    orig = FlightLog.write
     calls = {"n": 0}
 
-    def failing_log(self: Runner, *args: object, **kw: object) -> None:
+    def failing_log(self: FlightLog, *args: object, **kw: object) -> None:
         calls["n"] += 1
         if calls["n"] == 1500:
             raise RuntimeError("injected fault in the control loop")
         orig(self, *args, **kw)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(Runner, "_log", failing_log)
+    monkeypatch.setattr(FlightLog, "write", failing_log)
     try:
         code = Runner(m, RunOptions(url=f"udpin:127.0.0.1:{app}", out_dir=str(tmp_path),
                                     lockstep=True, status_line=False, max_wall_s=60)).run()

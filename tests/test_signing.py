@@ -40,11 +40,11 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import DEMO_PLANT, SitlProcess, free_udp_ports
 
-from offboard import cli
 from offboard.config import ConfigError, load_mission
 from offboard.link.connection import Link
 from offboard.log import read_csv
 from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab import cli
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"

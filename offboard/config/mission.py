@@ -234,7 +234,8 @@ SAFETY_SCHEMA: Schema = {
 
 VERDICT_SCHEMA: Schema = {
     "max_ss_err_m": _f(0.1, 0.0, 100.0, lo_open=True, unit="m",
-                       doc="steady tracking error (last 10 s of tracking) above this: not flown"),
+                       doc="tracking error at the end of tracking (mean of its last 2 s) "
+                           "above this: not flown"),
     "max_pinned_share": _f(0.5, 0.0, 1.0, unit="",
                            doc="share of tracking with m_hat at a projection bound above this"),
     "max_clip_share": _f(0.05, 0.0, 1.0, unit="",
