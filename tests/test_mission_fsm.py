@@ -305,8 +305,11 @@ def test_full_flight(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     assert f.fsm.dialect == dialect
     # Streams at the controller's rate, plus EXTENDED_SYS_STATE at 10 Hz.
     ivals = {(a.msg_id, a.interval_us) for a in f.sent(SetMessageInterval)}
-    assert ivals == {(331, 4000), (245, 100000), (30, -1), (31, -1), (32, -1), (105, -1),
-                     (83, -1)}  # state at the rate, landed state, unused streams off
+    if dialect == "px4":  # ODOMETRY at the rate, landed state, unused streams off
+        assert ivals == {(331, 4000), (245, 100000), (30, -1), (31, -1), (32, -1), (105, -1),
+                         (83, -1)}
+    else:  # ArduCopter has no ODOMETRY: attitude + local position, never switched off
+        assert ivals == {(31, 4000), (32, 4000), (245, 100000), (30, -1), (105, -1), (83, -1)}
     assert f.sent(RequestMessage)[0].msg_id == 148
     assert f.fsm.autopilot_version is not None
     modes = [a for a in f.sent(SendSetMode)]
@@ -402,6 +405,18 @@ def test_unknown_autopilot_is_refused_unless_forced(tmp_path: Path, ok_report: A
     forced.ap.autopilot = 0
     st = forced.run()
     assert st.exit_code == 0 and forced.fsm.dialect == "px4", st.exit_reason
+
+
+@pytest.mark.parametrize("said,actual", [("px4", "ardupilot"), ("ardupilot", "px4")])
+def test_dialect_mismatch_is_refused_before_any_command(tmp_path: Path, ok_report: Any,
+                                                        said: str, actual: str) -> None:
+    """A px4 mission against an ArduPilot heartbeat once sent PX4's OFFBOARD numbers, which
+    ArduCopter read as RTL: refused, naming both, with nothing sent."""
+    f = Flight(make_mission(tmp_path, {"autopilot": said}), ok_report, dialect=actual)
+    st = f.run(max_s=10)
+    assert st.exit_code == 2 and st.outcome is Outcome.UNSUPPORTED_AUTOPILOT
+    assert said in st.exit_reason and actual in st.exit_reason and "mismatch" in st.exit_reason
+    assert f.actions == []
 
 
 def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> None:

@@ -16,9 +16,6 @@ from offboard.link.connection import mavlink
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import TorqueCommand, VehicleState
 
-# SET_ATTITUDE_TARGET type_mask: attitude ignored, body rates used, thrust used
-RATES_ONLY_MASK = 128
-
 
 def odometry_to_state(m: Any) -> VehicleState | None:
     """ODOMETRY -> VehicleState (t_s from ``time_usec``); None if unusable."""
@@ -45,6 +42,60 @@ def odometry_to_state(m: Any) -> VehicleState | None:
                         (m.rollspeed, m.pitchspeed, m.yawspeed))
 
 
+MAX_PAIR_SKEW_S = 0.003  # ATTITUDE_QUATERNION and LOCAL_POSITION_NED of one state
+
+
+class StatePairer:
+    """The vehicle state from ATTITUDE_QUATERNION (attitude, FRD body rates) and
+    LOCAL_POSITION_NED (NED position and velocity), for autopilots without ODOMETRY
+    (ArduCopter). A state is made when the second of a pair arrives whose ``time_boot_ms``
+    lie within :data:`MAX_PAIR_SKEW_S` of each other, stamped with the later one; each
+    message is used once. ``skewed`` counts messages dropped for an unmatched time, and
+    ``invalid`` those with a non-finite field or a bad quaternion."""
+
+    def __init__(self) -> None:
+        self._att: Any = None
+        self._pos: Any = None
+        self.skewed = 0
+        self.invalid = 0
+
+    def add(self, m: Any) -> VehicleState | None:
+        """Take one ATTITUDE_QUATERNION or LOCAL_POSITION_NED; the state when a pair is whole."""
+        if m.get_type() == "ATTITUDE_QUATERNION":
+            if self._att is not None:
+                self.skewed += 1  # its partner never came
+            self._att = m
+        else:
+            if self._pos is not None:
+                self.skewed += 1
+            self._pos = m
+        a, p = self._att, self._pos
+        if a is None or p is None:
+            return None
+        dt = (a.time_boot_ms - p.time_boot_ms) * 1e-3
+        if abs(dt) > MAX_PAIR_SKEW_S:  # keep the newer one, wait for its partner
+            if dt > 0:
+                self._pos = None
+            else:
+                self._att = None
+            self.skewed += 1
+            return None
+        self._att = self._pos = None
+        q = (a.q1, a.q2, a.q3, a.q4)
+        if not math.isfinite(p.x + p.y + p.z + p.vx + p.vy + p.vz + sum(q) + a.rollspeed
+                             + a.pitchspeed + a.yawspeed):
+            self.invalid += 1
+            return None
+        try:
+            r = quat_to_rot(q)
+        except ValueError:
+            self.invalid += 1
+            return None
+        t = max(a.time_boot_ms, p.time_boot_ms) * 1e-3
+        return VehicleState(t, (p.x, p.y, p.z), (p.vx, p.vy, p.vz), r,
+                            (a.rollspeed, a.pitchspeed, a.yawspeed))
+
+
 def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
                       torque_max_nm: tuple[float, float, float], stamp_us: int,
                       target: tuple[int, int]) -> tuple[Any, bool, bool]:
@@ -68,5 +119,5 @@ def actuator_setpoint(mav: Any, cmd: TorqueCommand, curve: ThrustCurve,
 
 from offboard.link.fastcodec import FAST_ODOMETRY, FastOdometry, decode_odometry  # noqa: E402
 
-__all__ = ["FAST_ODOMETRY", "FastOdometry", "actuator_setpoint", "decode_odometry",
-           "odometry_to_state"]
+__all__ = ["FAST_ODOMETRY", "FastOdometry", "StatePairer", "actuator_setpoint",
+           "decode_odometry", "odometry_to_state"]

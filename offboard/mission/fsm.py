@@ -64,7 +64,7 @@ left on its own, ``safety.reenter_offboard``), HOLD and KILL (safety actions).
 Every failure passes through RESTORE when a parameter was changed and the link is
 up, and ends in FAILED with an :class:`Outcome`.
 
-REQUEST_STREAMS asks for ``FsmOptions.state_msg_ids`` (default ODOMETRY) at the
+REQUEST_STREAMS asks for the dialect's state messages (``protocol.STATE_MESSAGES``) at the
 controller's rate and EXTENDED_SYS_STATE at 10 Hz, and, with ``link.quiet_streams``,
 switches off the streams the app does not read.
 
@@ -113,6 +113,7 @@ from offboard.link.protocol import (
     MAV_RESULT_TEMPORARILY_REJECTED,
     MSG_AUTOPILOT_VERSION,
     RESULT_NAMES,
+    STATE_MESSAGES,
     Dialect,
     dialect_of,
     is_hold,
@@ -327,6 +328,13 @@ class MissionFSM:
     # ---------------------------------------------------------------- helpers
 
     @property
+    def state_msg_ids(self) -> tuple[int, ...]:
+        """The messages that carry the vehicle state on this autopilot."""
+        if self.opts.state_msg_ids is not None:
+            return self.opts.state_msg_ids
+        return STATE_MESSAGES.get(self.dialect or "px4", STATE_MESSAGES["px4"])
+
+    @property
     def _now(self) -> float:
         return self._obs.now_s
 
@@ -500,6 +508,17 @@ class MissionFSM:
 
     def _on_detect(self) -> None:
         o = self._obs
+        assert o.heartbeat is not None
+        hb_d = dialect_of(o.heartbeat.autopilot)
+        want = self.mission.autopilot
+        if want != "auto" and hb_d is not None and hb_d != want:
+            self.outcome = Outcome.UNSUPPORTED_AUTOPILOT
+            self.reason = (f"dialect mismatch: the mission says autopilot: {want}, but the "
+                           f"heartbeat is {hb_d} (MAV_AUTOPILOT {o.heartbeat.autopilot}); "
+                           f"refused before any command (the other dialect's mode numbers "
+                           f"mean something else there)")
+            self._terminate()
+            return
         if o.autopilot_version is not None:
             self.autopilot_version = o.autopilot_version
         st, why = self._exchange(RequestMessage(MSG_AUTOPILOT_VERSION), "AUTOPILOT_VERSION",
@@ -508,12 +527,9 @@ class MissionFSM:
             return
         if st == "fail":
             self._events.append(f"no AUTOPILOT_VERSION ({why}); using the heartbeat's type")
-        assert o.heartbeat is not None
-        hb_d = dialect_of(o.heartbeat.autopilot)
-        want = self.mission.autopilot
         if want != "auto":
             self.dialect = want
-            if hb_d != want:
+            if hb_d is None:
                 self._events.append(f"mission sets autopilot: {want}; the heartbeat reports "
                                     f"autopilot type {o.heartbeat.autopilot}: using {want}")
         elif hb_d is None:
@@ -526,10 +542,11 @@ class MissionFSM:
             return
         else:
             self.dialect = hb_d
-        self._queue = [(m, self.mission.rate_hz) for m in self.opts.state_msg_ids]
+        states = self.state_msg_ids
+        self._queue = [(m, self.mission.rate_hz) for m in states]
         self._queue += list(self.opts.aux_streams)
-        if self.mission.link.quiet_streams:
-            self._queue += [(m, 0.0) for m in self.opts.quiet_streams]
+        if self.mission.link.quiet_streams:  # quiet only what the app does not read
+            self._queue += [(m, 0.0) for m in self.opts.quiet_streams if m not in states]
         self._enter(Phase.REQUEST_STREAMS, f"dialect {self.dialect}")
 
     def _on_request_streams(self) -> None:
@@ -556,7 +573,7 @@ class MissionFSM:
             self._enter(Phase.PREFLIGHT)
             return
         if self._now - self._since > self.opts.wait_state_timeout_s:
-            ids = ", ".join(str(m) for m in self.opts.state_msg_ids)
+            ids = ", ".join(str(m) for m in self.state_msg_ids)
             self._fail(Outcome.NO_STATE,
                        f"no state: no fresh vehicle state (messages {ids}) within "
                        f"{self.opts.wait_state_timeout_s:g} s of requesting the streams")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from offboard.link.protocol import MSG_EXTENDED_SYS_STATE, MSG_ODOMETRY
+from offboard.link.protocol import MSG_EXTENDED_SYS_STATE
 from offboard.mission.actions import Action
 from offboard.mission.plan import ReferencePlan
 
@@ -92,7 +92,7 @@ class FsmOptions:
     in_progress_timeout_s: float = 10.0
     connect_timeout_s: float | None = None  # None: link.heartbeat_timeout_s
     wait_state_timeout_s: float = 5.0
-    state_msg_ids: tuple[int, ...] = (MSG_ODOMETRY,)  # one message, one timestamp
+    state_msg_ids: tuple[int, ...] | None = None  # None: the dialect's STATE_MESSAGES
     aux_streams: tuple[tuple[int, float], ...] = ((MSG_EXTENDED_SYS_STATE, 10.0),)
     # streams the app does not read, switched off when ``link.quiet_streams`` (interval -1)
     quiet_streams: tuple[int, ...] = (30, 31, 32, 105, 83)

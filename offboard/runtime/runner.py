@@ -34,8 +34,8 @@ from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController
 from offboard.control.predictor import LatencyPredictor
 from offboard.link.connection import Link, LinkError, default_busy_poll_s, mavlink
-from offboard.link.messages import odometry_to_state
-from offboard.link.protocol import MAV_LANDED_STATE_IN_AIR
+from offboard.link.messages import StatePairer, odometry_to_state
+from offboard.link.protocol import MAV_LANDED_STATE_IN_AIR, MSG_ATTITUDE_QUATERNION
 from offboard.log import write_json
 from offboard.mission.actions import Action, RequestParam, SendCommandLong, SetParam
 from offboard.mission.fsm import MissionFSM
@@ -124,6 +124,7 @@ class Runner:
         self.horizon_s = 0.0  # the horizon of the last tick
         self._lock0: tuple[float, float] | None = None  # lockstep: (clock, vehicle time)
         self.gate = StateGate()
+        self.pairer = StatePairer()  # the state where ODOMETRY is not streamed (ArduCopter)
 
     # ------------------------------------------------------------------ setup
     def _open(self) -> None:
@@ -214,13 +215,24 @@ class Runner:
         t = m.get_type()
         if m.get_srcSystem() != self.mission.link.target_sysid:
             return False
-        if t == "ODOMETRY":
+        pair = MSG_ATTITUDE_QUATERNION in self.machine.state_msg_ids
+        if t == "ODOMETRY" and not pair:
             st = odometry_to_state(m)
             if st is None:
                 self._reject("invalid: a non-finite field, an unknown frame or a bad quaternion")
                 return False
             self.stats.states_received += 1
             self._tick(st, t_rx, m.time_usec)
+            return True
+        if pair and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+            bad = self.pairer.invalid
+            st = self.pairer.add(m)
+            if st is None:
+                if self.pairer.invalid > bad:
+                    self._reject("invalid: a non-finite field or a bad quaternion")
+                return False
+            self.stats.states_received += 1
+            self._tick(st, t_rx, int(round(st.t_s * 1e6)))
             return True
         if t == "TIMESYNC":
             self.rtt.answer(getattr(m, "tc1", 0), m.ts1, time.monotonic_ns())
@@ -460,6 +472,7 @@ class Runner:
             "states_received": st.states_received,
             "states_skipped": self.gate.skipped,
             "states_rejected": self.gate.rejected,
+            "state_pairs_skewed": self.pairer.skewed,
             "state_rate_requested_hz": m.rate_hz,
             "state_rate_hz": self.obs.state_rate_hz,
             "tokens_sent": st.tokens_sent,
