@@ -220,9 +220,17 @@ def _mean_since(window: deque[tuple[float, float]], t0_s: float) -> float:
     return sum(tail) / len(tail) if tail else math.nan
 
 
-def verdict(s: dict[str, Any], limits: VerdictLimits) -> list[str]:
+def expected_offset_m(params: Any) -> float:
+    """The steady error the law itself predicts: its hover offset (``docs/controller.md``,
+    "Hover offset and bias compensation"), 0 with bias compensation on."""
+    return 0.0 if params.bias_compensation else float(params.steady_offset_m())
+
+
+def verdict(s: dict[str, Any], limits: VerdictLimits, offset_m: float = 0.0) -> list[str]:
     """Why a flight that ran its plan did not fly it (empty: it did); see
-    :class:`VerdictLimits`. ``s`` is :meth:`FlightStats.summary`'s output."""
+    :class:`VerdictLimits`. ``s`` is :meth:`FlightStats.summary`'s output; ``offset_m``
+    the steady error the law predicts (:func:`expected_offset_m`), allowed on top of
+    ``max_ss_err_m``."""
     if "ss_mean_err_m" not in s:
         return ["no tracking phase was flown"]
     out = []
@@ -231,10 +239,12 @@ def verdict(s: dict[str, Any], limits: VerdictLimits) -> list[str]:
         out.append(f"the vehicle never left the ground: mean height {s['mean_height_m']:.2f} m "
                    f"(max {s['max_height_m']:.2f} m) while the reference flew at "
                    f"{ref_h:.2f} m")
-    if not s["end_mean_err_m"] <= limits.max_ss_err_m:
+    lim = limits.max_ss_err_m + offset_m
+    if not s["end_mean_err_m"] <= lim:
         out.append(f"the tracking error did not converge: {s['end_mean_err_m']:.3f} m mean over "
-                   f"the last {CONVERGED_WINDOW_S:g} s of tracking (limit "
-                   f"{limits.max_ss_err_m:g} m; last 10 s: {s['ss_mean_err_m']:.3f} m)")
+                   f"the last {CONVERGED_WINDOW_S:g} s of tracking (limit {lim:.3g} m = "
+                   f"{limits.max_ss_err_m:g} + the law's hover offset {offset_m:.3g}; last 10 s: "
+                   f"{s['ss_mean_err_m']:.3f} m)")
     pin = s.get("m_hat_pinned_share")
     if pin is not None and pin > limits.max_pinned_share:
         out.append(f"m_hat sat at a projection bound {100 * pin:.0f} % of the tracking time "
@@ -337,18 +347,20 @@ def score_against_truth(cols: dict[str, list[float]], truth: dict[str, list[floa
 def flight_summary(stats: FlightStats, *, duration_planned_s: float, rate_hz: float,
                    output: str, bound_paper_n: float, bound_rigorous_n: float,
                    thrust_clips: int, exit_reason: str,
-                   limits: VerdictLimits | None = None) -> dict[str, Any]:
+                   limits: VerdictLimits | None = None, offset_m: float = 0.0
+                   ) -> dict[str, Any]:
     """The summary of one flight, the same for ``run``, ``simulate``, ``demo`` and ``repro``.
 
     A flight whose plan ran to the end (``exit_reason`` "completed...") but that fails the
     :func:`verdict` gets ``exit_reason`` "not flown as planned: ..." and ``flown: false``."""
     s = stats.summary()
-    failures = verdict(s, limits or VerdictLimits())
+    failures = verdict(s, limits or VerdictLimits(), offset_m)
     if exit_reason.startswith("completed") and failures:
         exit_reason = "not flown as planned: " + "; ".join(failures)
     s.update({"duration_planned_s": duration_planned_s, "controller_rate_hz": rate_hz,
               "output": output, "thrust_clips": thrust_clips, "exit_reason": exit_reason,
-              "verdict_failures": failures, "flown": not failures})
+              "verdict_failures": failures, "flown": not failures,
+              "expected_offset_m": offset_m})
     s.update(thrust_verdict(s["max_thrust_n"], bound_paper_n, bound_rigorous_n))
     return s
 
@@ -357,7 +369,7 @@ def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
               bound_paper: float, bound_rigorous: float, thrust_clips: int, exit_reason: str,
               *, m_bounds_kg: tuple[float, float] | None = None,
               rate_clip_rad_s: float | None = None,
-              limits: VerdictLimits | None = None) -> dict[str, Any]:
+              limits: VerdictLimits | None = None, offset_m: float = 0.0) -> dict[str, Any]:
     """:func:`flight_summary` of a whole record (the offline simulator's: every row is
     tracking unless it has a ``phase`` column)."""
     c = rec.columns
@@ -367,4 +379,5 @@ def summarize(rec: FlightRecord, duration_s: float, rate_hz: float, output: str,
         stats.add(row, int(ph))
     return flight_summary(stats, duration_planned_s=duration_s, rate_hz=rate_hz, output=output,
                           bound_paper_n=bound_paper, bound_rigorous_n=bound_rigorous,
-                          thrust_clips=thrust_clips, exit_reason=exit_reason, limits=limits)
+                          thrust_clips=thrust_clips, exit_reason=exit_reason, limits=limits,
+                          offset_m=offset_m)

@@ -49,7 +49,7 @@ from offboard.runtime.latency import RttProbe
 from offboard.runtime.setpoints import SetpointSender
 from offboard.runtime.stategate import StateGate
 from offboard.runtime.status import StatusLine
-from offboard.summary import FlightStats, flight_summary
+from offboard.summary import FlightStats, expected_offset_m, flight_summary
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
 NVF_PERIOD_S = 0.1  # NAMED_VALUE_FLOAT m_hat / z1_norm to the ground station
@@ -451,7 +451,8 @@ class Runner:
                                     rate_hz=m.rate_hz, output=m.controller.output,
                                     bound_paper_n=bp, bound_rigorous_n=br,
                                     thrust_clips=self.stats.thrust_clips,
-                                    exit_reason=self.exit_reason, limits=m.verdict))
+                                    exit_reason=self.exit_reason, limits=m.verdict,
+                                    offset_m=expected_offset_m(m.controller)))
             if self.exit_code == 0 and not s["flown"]:
                 self.exit_code, self.exit_reason = 1, s["exit_reason"]
         lat = fl.stats.latency_ms if fl is not None else None
