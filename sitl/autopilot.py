@@ -30,6 +30,11 @@ output replaced by zero), a quaternion attitude P loop, and a position /
 velocity loop for the hold and land modes that work without a companion. Land
 descends at the land speed and disarms after ``COM_DISARM_LAND`` s on the
 ground.
+
+Every MAVLink number and mode here is :mod:`offboard.link.protocol`'s; the PX4
+modes emulated are a named selection of its table (:data:`EMULATED_PX4_MAIN`).
+One file: modes, failsafes, parameters and inner loops share the emulated flight
+controller's state and are cohesive.
 """
 
 from __future__ import annotations
@@ -37,45 +42,91 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from offboard.geometry import quat_to_rot, rot_to_quat
+from offboard.geometry import quat_to_rot, rot_to_quat, yaw_of
+from offboard.link import protocol
+from offboard.link.protocol import (
+    COPTER_LAND_LIKE,
+    COPTER_MODES,
+    COPTER_OFFBOARD_LIKE,
+    COPTER_STABILIZE,
+    GUID_OPTIONS,
+    GUID_OPTIONS_THRUST_AS_THRUST,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_LANDING,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_SEVERITY_ERROR,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    PX4_AUTO_LAND,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_MISSION,
+    PX4_AUTO_READY,
+    PX4_AUTO_RTL,
+    PX4_AUTO_TAKEOFF,
+    PX4_HOLD,
+    PX4_LAND,
+    PX4_LAND_LIKE,
+    PX4_MAIN_ACRO,
+    PX4_MAIN_ALTCTL,
+    PX4_MAIN_AUTO,
+    PX4_MAIN_MANUAL,
+    PX4_MAIN_OFFBOARD,
+    PX4_MAIN_POSCTL,
+    PX4_MAIN_STABILIZED,
+    PX4_OFFBOARD,
+    PX4_POSCTL,
+    TM_ATTITUDE_IGNORE,
+    TM_PITCH_RATE_IGNORE,
+    TM_ROLL_RATE_IGNORE,
+    TM_THROTTLE_IGNORE,
+    TM_YAW_RATE_IGNORE,
+)
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import Vec3
-from sitl.dynamics import Plant
+from sitl.dynamics import OMEGA, POS, PZ, R22, ROT, VEL, VZ, Plant
 from sitl.rate_loop import RateLoop, RateLoopParams
 
-PX4 = 12
-ARDUPILOT = 3
+# The PX4 modes this SITL emulates, a selection from the protocol table
+# (protocol.PX4_MAIN_MODES / PX4_AUTO_SUB_MODES): every main mode up to STABILIZED and
+# the AUTO sub modes up to LAND. RATTITUDE, SIMPLE, TERMINATION and the AUTO sub modes
+# FOLLOW_TARGET, PRECLAND and VTOL_TAKEOFF are refused (MAV_RESULT_DENIED) as unknown.
+EMULATED_PX4_MAIN = frozenset({PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL,
+                               PX4_MAIN_AUTO, PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD,
+                               PX4_MAIN_STABILIZED})
+EMULATED_PX4_AUTO_SUB = frozenset({PX4_AUTO_READY, PX4_AUTO_TAKEOFF, PX4_AUTO_LOITER,
+                                   PX4_AUTO_MISSION, PX4_AUTO_RTL, PX4_AUTO_LAND})
+# ArduCopter: every mode of protocol.COPTER_MODES is accepted.
 
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-FORCE_MAGIC = 21196
-
-# PX4 modes: main modes and AUTO sub modes
-PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-            7: "STABILIZED"}
-PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
-PX4_OFFBOARD = (6, 0)
-PX4_HOLD = (4, 3)
-PX4_LAND = (4, 6)
-PX4_POSCTL = (3, 0)
-
-# ArduCopter mode numbers (the dialect's full list)
-AC_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
-            6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
-            15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB",
-            20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
-            25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL"}
-AC_GUIDED, AC_LAND, AC_LOITER, AC_GUIDED_NOGPS = 4, 9, 5, 20
-AC_LAND_LIKE = {6, 9, 21, 27}
-AC_OFFBOARD_LIKE = {4, 20}
-
-# SET_ATTITUDE_TARGET type_mask bits
-TM_ROLL_RATE_IGNORE, TM_PITCH_RATE_IGNORE, TM_YAW_RATE_IGNORE = 1, 2, 4
-TM_THROTTLE_IGNORE, TM_ATTITUDE_IGNORE = 64, 128
-
-# MAV_STATE, MAV_LANDED_STATE
-STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL = 3, 4, 5
-LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+# PX4's offboard availability: a setpoint stream faster than 2 Hz (no gap over 0.5 s)
+# for at least 1 s; a gap over 0.5 s starts a new stream.
+OFFBOARD_STREAM_GAP_S = 0.5
+OFFBOARD_STREAM_MIN_S = 1.0
+# SET_ATTITUDE_TARGET's attitude path refuses a quaternion of squared norm below this.
+MIN_Q_NORM2 = 1e-6
+# Auto-disarm delay when neither COM_DISARM_LAND nor DISARM_DELAY is a parameter.
+DEFAULT_DISARM_DELAY_S = 2.0
+# On the ground, hold needs no thrust unless its target is more than this above.
+HOLD_GROUND_MARGIN_M = 0.05
+# Attitude loop: body-rate setpoints are clipped to +-MAX_RATE_SP_RAD_S.
+MAX_RATE_SP_RAD_S = 6.0
+# Hold / land: the vertical demand keeps at least this fraction of gravity (never a dive),
+# and the climb-rate path divides by a cosine of the tilt (R22) of at least MIN_COS_TILT.
+MIN_VERTICAL_G_FRACTION = 0.2
+MIN_COS_TILT = 0.3
+# ArduCopter's climb-rate reading of SET_ATTITUDE_TARGET.thrust: this value holds altitude.
+CLIMB_HOLD_THRUST = 0.5
+# STATUSTEXT.text holds at most 50 characters.
+STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True)
@@ -111,7 +162,7 @@ def param_table(dialect: str, rl: RateLoopParams) -> list[Param]:
             *_rate_params("px4", 0, rl), *_rate_params("px4", 1, rl), *_rate_params("px4", 2, rl),
         ]
     return [
-        Param("GUID_OPTIONS", 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
+        Param(GUID_OPTIONS, 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
         Param("GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "guided attitude target timeout"),
         Param("DISARM_DELAY", 2.0, 0.0, 127.0, "s", "auto-disarm delay after landing", True),
         Param("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "land descent speed"),
@@ -217,56 +268,50 @@ class Autopilot:
                 raise ValueError(f"unknown autopilot parameter {name!r}")
             self.params[name] = float(value)
         self._rate = RateLoop(self._rate_params())
-        self.mode = PX4_POSCTL if d == "px4" else (0, 0)  # STABILIZE for ArduCopter
+        self.mode = PX4_POSCTL if d == "px4" else (COPTER_STABILIZE, 0)
         self.counters = {"setpoints": 0, "setpoints_rejected": 0, "commands": 0}
 
     # ------------------------------------------------------------------ identity
     @property
     def autopilot_id(self) -> int:
         """MAV_AUTOPILOT of the dialect."""
-        return PX4 if self.cfg.dialect == "px4" else ARDUPILOT
+        return protocol.autopilot_id(self.cfg.dialect)
 
     def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode: PX4 packs ``main << 16 | sub << 24``; ArduCopter its number."""
-        if self.cfg.dialect == "px4":
-            return (self.mode[0] << 16) | (self.mode[1] << 24)
-        return self.mode[0]
+        """HEARTBEAT.custom_mode of the mode (:func:`offboard.link.protocol.pack_mode`)."""
+        return protocol.pack_mode(self.cfg.dialect, self.mode)
 
     def base_mode(self) -> int:
-        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed."""
-        b = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed and
+        GUIDED_ENABLED in the offboard mode."""
+        b = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.armed:
-            b |= 128
+            b |= MAV_MODE_FLAG_SAFETY_ARMED
         if self._category() == "offboard":
-            b |= 8  # MAV_MODE_FLAG_GUIDED_ENABLED
+            b |= MAV_MODE_FLAG_GUIDED_ENABLED
         return b
 
     def system_status(self) -> int:
         """MAV_STATE: CRITICAL during a failsafe, ACTIVE armed, STANDBY otherwise."""
         if self.failsafe is not None and self.armed:
-            return STATE_CRITICAL
-        return STATE_ACTIVE if self.armed else STATE_STANDBY
+            return MAV_STATE_CRITICAL
+        return MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
 
     def mode_name(self) -> str:
-        """Human name of the current mode."""
-        if self.cfg.dialect == "px4":
-            main, sub = self.mode
-            name = PX4_MAIN.get(main, f"MAIN{main}")
-            return f"{name}.{PX4_AUTO_SUB.get(sub, sub)}" if main == 4 else name
-        return AC_MODES.get(self.mode[0], f"MODE{self.mode[0]}")
+        """Human name of the current mode (:func:`offboard.link.protocol.mode_name`)."""
+        return protocol.mode_name(self.cfg.dialect, self.custom_mode())
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
         if self.plant.on_ground:
-            return LANDED_ON_GROUND
+            return MAV_LANDED_STATE_ON_GROUND
         if self._category() == "land":
-            return LANDED_LANDING
-        return LANDED_IN_AIR
+            return MAV_LANDED_STATE_LANDING
+        return MAV_LANDED_STATE_IN_AIR
 
     def version_int(self) -> int:
-        """AUTOPILOT_VERSION.flight_sw_version: major<<24 | minor<<16 | patch<<8 | OFFICIAL."""
-        a, b, c = self.cfg.version
-        return (a << 24) | (b << 16) | (c << 8) | 255
+        """AUTOPILOT_VERSION.flight_sw_version (:func:`offboard.link.protocol.version_int`)."""
+        return protocol.version_int(*self.cfg.version)
 
     # ------------------------------------------------------------------ params
     def param_list(self) -> list[tuple[str, float, bool]]:
@@ -299,89 +344,93 @@ class Autopilot:
         if self.cfg.dialect == "px4":
             if m == PX4_OFFBOARD:
                 return "offboard"
-            if m[0] == 4 and m[1] in (5, 6):
+            if m in PX4_LAND_LIKE:
                 return "land"
             return "hold"
-        if m[0] in AC_OFFBOARD_LIKE:
+        if m[0] in COPTER_OFFBOARD_LIKE:
             return "offboard"
-        if m[0] in AC_LAND_LIKE:
+        if m[0] in COPTER_LAND_LIKE:
             return "land"
         return "hold"
 
     def offboard_signal_ok(self, t: float) -> bool:
         """PX4's offboard availability: > 2 Hz stream for at least 1 s."""
-        return t - self._sp_last_t <= 0.5 and self._sp_last_t - self._sp_first_t >= 1.0
+        return (t - self._sp_last_t <= OFFBOARD_STREAM_GAP_S
+                and self._sp_last_t - self._sp_first_t >= OFFBOARD_STREAM_MIN_S)
 
     def set_mode(self, t: float, mode: tuple[int, int], reason: str = "") -> int:
         """Switch mode; returns a MAV_RESULT."""
         d = self.cfg.dialect
         if d == "px4":
             main, sub = mode
-            if main not in PX4_MAIN or (main == 4 and sub not in PX4_AUTO_SUB):
-                return DENIED
-            if main != 4:
+            if main not in EMULATED_PX4_MAIN or (
+                    main == PX4_MAIN_AUTO and sub not in EMULATED_PX4_AUTO_SUB):
+                return MAV_RESULT_DENIED
+            if main != PX4_MAIN_AUTO:
                 mode = (main, 0)
             if mode == PX4_OFFBOARD and not self.offboard_signal_ok(t):
-                self._say(4, "Switching to Offboard is currently not available: no setpoints")
-                return TEMPORARILY_REJECTED
-        elif mode[0] not in AC_MODES:
-            return FAILED
+                self._say(MAV_SEVERITY_WARNING,
+                          "Switching to Offboard is currently not available: no setpoints")
+                return MAV_RESULT_TEMPORARILY_REJECTED
+        elif mode[0] not in COPTER_MODES:
+            return MAV_RESULT_FAILED
         else:
             mode = (mode[0], 0)
         if mode != self.mode:
             self._enter(t, mode, reason)
-        return ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _enter(self, t: float, mode: tuple[int, int], reason: str = "") -> None:
         self.mode = mode
         if self._category(mode) != "offboard":
             s = self.plant.s
-            self._hold_pos = (s[0], s[1], s[2])
-            self._hold_yaw = math.atan2(s[9], s[6])
+            self._hold_pos = s[POS]
+            self._hold_yaw = yaw_of(s[ROT])
             self._vz_int = 0.0
         if self._category(mode) != "land":
             self._ground_t = None
         if reason != "failsafe":
             self.failsafe = None
-        self._say(6, f"mode {self.mode_name()}" + (f" ({reason})" if reason else ""))
+        self._say(MAV_SEVERITY_INFO,
+                  f"mode {self.mode_name()}" + (f" ({reason})" if reason else ""))
 
     def _say(self, severity: int, text: str) -> None:
-        self.messages.append((severity, text[:50]))
+        self.messages.append((severity, text[:STATUSTEXT_LEN]))
 
     # ------------------------------------------------------------------ commands
     def arm(self, t: float, arm: bool, force: bool) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM."""
         if arm:
             if self.armed:
-                return ACCEPTED
+                return MAV_RESULT_ACCEPTED
             if self._category() == "offboard" and self.cfg.dialect == "px4" and not (
                     self.offboard_signal_ok(t) or force):
-                return DENIED
+                return MAV_RESULT_DENIED
             if not self.plant.on_ground and not force and self.plant.params.ground:
-                return DENIED
+                return MAV_RESULT_DENIED
             self.armed = True
             self._rate.reset()
             self._vz_int = 0.0
             self._ground_t = None
-            self._say(6, "Armed")
-            return ACCEPTED
+            self._say(MAV_SEVERITY_INFO, "Armed")
+            return MAV_RESULT_ACCEPTED
         if not self.armed:
-            return ACCEPTED
+            return MAV_RESULT_ACCEPTED
         if not self.plant.on_ground and self.plant.params.ground and not force:
-            self._say(4, "Disarming denied: not landed")
-            return DENIED
+            self._say(MAV_SEVERITY_WARNING, "Disarming denied: not landed")
+            return MAV_RESULT_DENIED
         self._disarm("commanded" if not force else "forced")
-        return ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _disarm(self, why: str) -> None:
         self.armed = False
         self._rate.reset()
         self.failsafe = None
-        self._say(6, f"Disarmed ({why})")
+        self._say(MAV_SEVERITY_INFO, f"Disarmed ({why})")
 
     def land(self, t: float) -> int:
         """MAV_CMD_NAV_LAND: the dialect's land mode."""
-        return self.set_mode(t, PX4_LAND if self.cfg.dialect == "px4" else (AC_LAND, 0), "land")
+        return self.set_mode(t, protocol.land_mode_of(self.cfg.dialect)[1], "land")
 
     # ------------------------------------------------------------------ setpoints
     def handle_attitude_target(self, t: float, type_mask: int, q: tuple[float, ...],
@@ -417,11 +466,11 @@ class Autopilot:
             else:
                 self.counters["setpoints_rejected"] += 1
                 return False
-            as_thrust = int(self.params["GUID_OPTIONS"]) & 8
+            as_thrust = int(self.params[GUID_OPTIONS]) & GUID_OPTIONS_THRUST_AS_THRUST
             sp = Setpoint(kind if as_thrust else "climb_" + kind, t, rates=tuple(rates),  # type: ignore
                           q=tuple(q), thrust_n=self.cfg.thrust_curve.to_newtons(thrust),  # type: ignore
                           climb_rate_m_s=self._climb_rate(thrust))
-        if kind == "attitude" and sum(c * c for c in q) < 1e-6:
+        if kind == "attitude" and sum(c * c for c in q) < MIN_Q_NORM2:
             self.counters["setpoints_rejected"] += 1
             return False
         self._accept(t, sp)
@@ -431,7 +480,8 @@ class Autopilot:
         up = self.params["PILOT_SPEED_UP"] / 100.0
         dn = self.params["PILOT_SPEED_DN"] / 100.0
         x = min(max(thrust, 0.0), 1.0)
-        return (x - 0.5) * 2.0 * (up if x >= 0.5 else dn)  # positive = climb
+        h = CLIMB_HOLD_THRUST
+        return (x - h) * 2.0 * (up if x >= h else dn)  # positive = climb
 
     def handle_actuator_target(self, t: float, group: int, controls: tuple[float, ...]) -> bool:
         """SET_ACTUATOR_CONTROL_TARGET group 0: normalized torques and thrust."""
@@ -446,7 +496,7 @@ class Autopilot:
         return True
 
     def _accept(self, t: float, sp: Setpoint) -> None:
-        if t - self._sp_last_t > 0.5:
+        if t - self._sp_last_t > OFFBOARD_STREAM_GAP_S:
             self._sp_first_t = t
         self._sp_last_t = t
         self.setpoint = sp
@@ -468,7 +518,7 @@ class Autopilot:
                     t - self._sp_last_t > self.params["COM_OF_LOSS_T"]):
                 self.failsafe = "offboard lost"
                 self._fs_t = t
-                self._say(3, "Failsafe: offboard lost, hold then land")
+                self._say(MAV_SEVERITY_ERROR, "Failsafe: offboard lost, hold then land")
                 self._enter(t, PX4_HOLD, "failsafe")
             elif (self.failsafe == "offboard lost" and self.mode == PX4_HOLD
                   and t - self._fs_t >= self.params["SIM_FS_HOLD_T"]):
@@ -480,13 +530,14 @@ class Autopilot:
             return
         if self._ground_t is None:
             self._ground_t = t
-        delay = self.params.get("COM_DISARM_LAND", self.params.get("DISARM_DELAY", 2.0))
+        delay = self.params.get("COM_DISARM_LAND",
+                                self.params.get("DISARM_DELAY", DEFAULT_DISARM_DELAY_S))
         if delay >= 0 and t - self._ground_t >= delay:
             self._disarm("landed")
 
     def _control(self, t: float, dt: float) -> tuple[float, Vec3]:
         s = self.plant.s
-        omega = (s[15], s[16], s[17])
+        omega = s[OMEGA]
         if not self.armed:
             self._rate.update(omega, (0.0, 0.0, 0.0), dt, active=False)
             return 0.0, (0.0, 0.0, 0.0)
@@ -498,7 +549,7 @@ class Autopilot:
             if self.cfg.dialect == "ardupilot" and t - sp.t_s > self.params["GUID_TIMEOUT"]:
                 # GUID_TIMEOUT, as ArduCopter: level, zero yaw rate (the heading stays where
                 # it is), zero climb rate
-                level = _attitude_from_z(0.0, 0.0, 1.0, math.atan2(s[9], s[6]))
+                level = _attitude_from_z(0.0, 0.0, 1.0, yaw_of(s[ROT]))
                 return self._attitude_control(dt, level, None, self._vertical_thrust(dt, 0.0))
             if sp.kind == "actuator":
                 self._rate.update(omega, omega, dt, active=False)
@@ -535,37 +586,40 @@ class Autopilot:
     def _vertical_thrust(self, dt: float, climb_m_s: float) -> float:
         """Thrust (N) for a climb-rate demand (positive up), level flight assumed."""
         g = self._gains()
-        vz = self.plant.s[5]
+        vz = self.plant.s[VZ]
         e = (-climb_m_s) - vz  # NED: climb is negative vz
         self._vz_int += g["z_i"] * e * dt
         acc = g["z_v"] * e + self._vz_int  # NED downward acceleration demand
         m = self.cfg.hover_mass_kg
-        r22 = max(self.plant.s[14], 0.3)
+        r22 = max(self.plant.s[R22], MIN_COS_TILT)
         return max(0.0, m * (self.plant.params.g_m_s2 - acc) / r22)
 
     def _hold_control(self, dt: float, climb: float | None) -> tuple[float, Vec3]:
         """Position hold (climb None) or descent at ``-climb`` with horizontal hold."""
         s = self.plant.s
         if self._hold_pos is None:
-            self._hold_pos = (s[0], s[1], s[2])
-            self._hold_yaw = math.atan2(s[9], s[6])
-        if self.plant.on_ground and (climb is not None or self._hold_pos[2] >= s[2] - 0.05):
-            self._rate.update((s[15], s[16], s[17]), (0.0, 0.0, 0.0), dt, active=False)
+            self._hold_pos = s[POS]
+            self._hold_yaw = yaw_of(s[ROT])
+        if self.plant.on_ground and (
+                climb is not None or self._hold_pos[2] >= s[PZ] - HOLD_GROUND_MARGIN_M):
+            self._rate.update(s[OMEGA], (0.0, 0.0, 0.0), dt, active=False)
             self._vz_int = 0.0
             return 0.0, (0.0, 0.0, 0.0)
         g = self._gains()
         hx, hy, hz = self._hold_pos
-        vsx = g["xy_p"] * (hx - s[0])
-        vsy = g["xy_p"] * (hy - s[1])
-        vsz = g["z_p"] * (hz - s[2]) if climb is None else -climb
-        ax = g["xy_v"] * (vsx - s[3])
-        ay = g["xy_v"] * (vsy - s[4])
-        ez = vsz - s[5]
+        px, py, pz = s[POS]
+        vx, vy, vz = s[VEL]
+        vsx = g["xy_p"] * (hx - px)
+        vsy = g["xy_p"] * (hy - py)
+        vsz = g["z_p"] * (hz - pz) if climb is None else -climb
+        ax = g["xy_v"] * (vsx - vx)
+        ay = g["xy_v"] * (vsy - vy)
+        ez = vsz - vz
         self._vz_int += g["z_i"] * ez * dt
         az = g["z_v"] * ez + self._vz_int
         gz = self.plant.params.g_m_s2
         # T R u3 = m (g u3 - a): body z (down) along (-ax, -ay, g - az)
-        fx, fy, fz = -ax, -ay, max(gz - az, 0.2 * gz)
+        fx, fy, fz = -ax, -ay, max(gz - az, MIN_VERTICAL_G_FRACTION * gz)
         horiz = math.hypot(fx, fy)
         tmax = math.tan(g["tilt"])
         if horiz > tmax * fz:
@@ -579,7 +633,7 @@ class Autopilot:
     def _attitude_control(self, dt: float, q_sp: tuple[float, ...], yaw_rate: float | None,
                           thrust: float) -> tuple[float, Vec3]:
         s = self.plant.s
-        q = rot_to_quat(tuple(s[6:15]))  # type: ignore[arg-type]
+        q = rot_to_quat(s[ROT])  # type: ignore[arg-type]
         self._last_q_sp = tuple(q_sp)  # type: ignore[assignment]
         # error quaternion q_e = q^-1 * q_sp
         w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
@@ -591,8 +645,9 @@ class Autopilot:
         sgn = 2.0 if ew >= 0.0 else -2.0
         kr, kp, ky = self._gains()["att"]
         rate_sp = (sgn * kr * ex, sgn * kp * ey, sgn * ky * ez + (yaw_rate or 0.0))
-        rate_sp = tuple(max(-6.0, min(6.0, r)) for r in rate_sp)  # type: ignore[assignment]
-        return thrust, self._rates_to_torque((s[15], s[16], s[17]), rate_sp, dt)  # type: ignore
+        lim = MAX_RATE_SP_RAD_S
+        rate_sp = tuple(max(-lim, min(lim, r)) for r in rate_sp)  # type: ignore[assignment]
+        return thrust, self._rates_to_torque(s[OMEGA], rate_sp, dt)  # type: ignore
 
     def attitude_target(self) -> tuple[tuple[float, ...], Vec3, float]:
         """The setpoint in use now, for ATTITUDE_TARGET: (q, body rates, thrust N)."""

@@ -33,6 +33,18 @@ from offboard.types import IDENTITY3, Mat3, Vec3, VehicleState
 
 State = tuple[float, ...]  # 18 floats: p(3) v(3) R(9) w(3)
 
+# Where each part of a State lives: named once here, used everywhere in sitl/. Slices of
+# a State (a tuple) are tuples: ``s[POS]`` is the position, ``s[ROT]`` the row-major R.
+PX, PY, PZ = 0, 1, 2  # position, NED (m)
+VX, VY, VZ = 3, 4, 5  # inertial velocity, NED (m/s)
+R00, R01, R02, R10, R11, R12, R20, R21, R22 = range(6, 15)  # R (body FRD to NED)
+WX, WY, WZ = 15, 16, 17  # body rates, FRD (rad/s)
+STATE_LEN = 18
+POS = slice(PX, PZ + 1)
+VEL = slice(VX, VZ + 1)
+ROT = slice(R00, R22 + 1)
+OMEGA = slice(WX, WZ + 1)
+
 
 @dataclass(frozen=True, slots=True)
 class Event:
@@ -234,7 +246,7 @@ class Plant:
         self._events = sorted(p.events, key=lambda e: e.t_s)
         self._gusts = []
         self.s = tuple(float(x) for x in self.s)
-        self.on_ground = p.ground and self.s[2] >= p.ground_z_m - 1e-9
+        self.on_ground = p.ground and self.s[PZ] >= p.ground_z_m - 1e-9
         if p.motor_tau_s <= 0.0:
             self.thrust_act_n = 0.0
 
@@ -300,7 +312,7 @@ class Plant:
         if p.ground:
             if self.on_ground:
                 # Resting on the ground: it pushes back until thrust lifts the weight.
-                lift = thrust * self.s[14] / self.mass_kg - p.g_m_s2 - b[2]  # upward accel
+                lift = thrust * self.s[R22] / self.mass_kg - p.g_m_s2 - b[2]  # upward accel
                 if lift <= 0.0:
                     self._rest_on_ground()
                     self.t_s += dt_s
@@ -308,7 +320,7 @@ class Plant:
                 self.on_ground = False
             self.s = rk4_step(self.s, dt_s, thrust, torque, self.mass_kg, self.j_kg_m2, b,
                               p.g_m_s2)
-            if self.s[2] >= p.ground_z_m:
+            if self.s[PZ] >= p.ground_z_m:
                 self._rest_on_ground()
                 self.on_ground = True
         else:
@@ -318,9 +330,9 @@ class Plant:
 
     def _rest_on_ground(self) -> None:
         s = list(self.s)
-        s[2] = self.params.ground_z_m
-        s[3:6] = [0.0, 0.0, 0.0]
-        s[15:18] = [0.0, 0.0, 0.0]
+        s[PZ] = self.params.ground_z_m
+        s[VEL] = [0.0, 0.0, 0.0]
+        s[OMEGA] = [0.0, 0.0, 0.0]
         self.s = tuple(s)
 
     def vehicle_state(self) -> VehicleState:
@@ -328,8 +340,8 @@ class Plant:
         s = self.s
         return VehicleState(
             t_s=self.t_s,
-            pos_ned_m=(s[0], s[1], s[2]),
-            vel_ned_m_s=(s[3], s[4], s[5]),
-            rot_body_to_ned=tuple(s[6:15]),  # type: ignore[arg-type]
-            omega_frd_rad_s=(s[15], s[16], s[17]),
+            pos_ned_m=s[POS],  # type: ignore[arg-type]
+            vel_ned_m_s=s[VEL],  # type: ignore[arg-type]
+            rot_body_to_ned=s[ROT],  # type: ignore[arg-type]
+            omega_frd_rad_s=s[OMEGA],  # type: ignore[arg-type]
         )

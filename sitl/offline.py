@@ -22,10 +22,11 @@ from typing import Any
 
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController, PlantTruth
-from offboard.record import CSV_COLUMNS, FlightRecord, add_row, summarize, thrust_bounds
+from offboard.record import CSV_COLUMNS, FlightRecord, add_row, thrust_bounds
+from offboard.summary import expected_offset_m, summarize
 from offboard.trajectory import Trajectory, from_config
 from offboard.types import RateCommand, TorqueCommand, VehicleState
-from sitl.dynamics import Plant, derivative, orthonormalize
+from sitl.dynamics import OMEGA, POS, ROT, STATE_LEN, VEL, Plant, derivative, orthonormalize
 from sitl.plantconfig import PlantConfig
 from sitl.rate_loop import RateLoop
 
@@ -73,13 +74,15 @@ def simulate(mission: Mission, plant_cfg: PlantConfig, *, duration_s: float | No
         else:
             w_sp = cmd.omega_frd_rad_s  # type: ignore[union-attr]
             while plant.t_s < t_next - 1e-9:
-                s = plant.s
-                tau = rate_loop.update((s[15], s[16], s[17]), w_sp, dt_p)
+                tau = rate_loop.update(plant.s[OMEGA], w_sp, dt_p)
                 plant.step(thrust, tau, dt_p)
     wall = time.perf_counter() - wall0
     bp, br = thrust_bounds(params, traj, 0.0, duration)
-    rec.summary = summarize(rec, duration, mission.rate_hz, params.output, bp, br, clips,
-                            exit_reason)
+    rec.summary = summarize(
+        rec, duration, mission.rate_hz, params.output, bp, br, clips, exit_reason,
+        m_bounds_kg=(params.m_min_kg, params.m_max_kg),
+        rate_clip_rad_s=params.rate_clip_rad_s if params.output == "rate" else None,
+        limits=mission.verdict, offset_m=expected_offset_m(params))
     rec.summary["wall_s"] = wall
     rec.summary["realtime_factor"] = rec.summary["duration_s"] / wall if wall > 0 else None
     rec.summary["physics_rate_hz"] = plant_cfg.physics_rate_hz
@@ -107,13 +110,13 @@ def simulate_continuous(mission: Mission, plant_cfg: PlantConfig, duration_s: fl
     m, j, b, g = pp.mass_kg, pp.j_kg_m2, pp.b_v_m_s2, pp.g_m_s2
 
     def vstate(t: float, x: tuple[float, ...]) -> VehicleState:
-        return VehicleState(t, (x[0], x[1], x[2]), (x[3], x[4], x[5]),
-                            tuple(x[6:15]), (x[15], x[16], x[17]))  # type: ignore[arg-type]
+        return VehicleState(t, x[POS], x[VEL], x[ROT], x[OMEGA])  # type: ignore[arg-type]
 
     def f(t: float, x: tuple[float, ...]) -> tuple[tuple[float, ...], float]:
         st = vstate(t, x)
-        cmd, est_dot, status = ctrl.evaluate(st, traj.update(t), x[18:])  # type: ignore[arg-type]
-        dx = derivative(x[:18], cmd.thrust_n, cmd.torque_frd_nm, m, j, b, g)  # type: ignore
+        est = x[STATE_LEN:]
+        cmd, est_dot, status = ctrl.evaluate(st, traj.update(t), est)  # type: ignore[arg-type]
+        dx = derivative(x[:STATE_LEN], cmd.thrust_n, cmd.torque_frd_nm, m, j, b, g)  # type: ignore
         return dx + est_dot, status.vdot_rhs
 
     x = tuple(plant_cfg.initial_state) + tuple(p.initial_estimates())
@@ -123,7 +126,8 @@ def simulate_continuous(mission: Mission, plant_cfg: PlantConfig, duration_s: fl
     for _ in range(n + 1):
         k1, rhs = f(t, x)
         out["t"].append(t)
-        out["V"].append(ctrl.lyapunov(vstate(t, x), traj.update(t), x[18:], truth))  # type: ignore
+        est = x[STATE_LEN:]
+        out["V"].append(ctrl.lyapunov(vstate(t, x), traj.update(t), est, truth))  # type: ignore
         out["rhs"].append(rhs)
         h = 0.5 * dt_s
         k2, _ = f(t + h, tuple(a + h * d for a, d in zip(x, k1)))
@@ -131,7 +135,7 @@ def simulate_continuous(mission: Mission, plant_cfg: PlantConfig, duration_s: fl
         k4, _ = f(t + dt_s, tuple(a + dt_s * d for a, d in zip(x, k3)))
         c = dt_s / 6.0
         xn = [a + c * (d1 + 2 * d2 + 2 * d3 + d4) for a, d1, d2, d3, d4 in zip(x, k1, k2, k3, k4)]
-        xn[6:15] = orthonormalize(xn[6:15])
+        xn[ROT] = orthonormalize(xn[ROT])
         x = tuple(xn)
         t += dt_s
     return out

@@ -41,11 +41,17 @@ the summary line on exit. A forged frame cannot lock a genuine sender out (see
 :func:`offboard.link.connection.guard_stream_timestamps`).
 
 Hot path: the two messages of every lockstep exchange, ODOMETRY out and
-SET_ATTITUDE_TARGET in, go through small hand-rolled codecs
-(:func:`encode_odometry`, :func:`decode_attitude_target`) that produce and
-accept exactly what pymavlink does, at a fraction of its per-message cost;
-anything they do not recognise (and everything when signing is on) takes
-pymavlink's path.
+SET_ATTITUDE_TARGET in, go through the app's hand-rolled codecs
+(:func:`offboard.link.fastcodec.encode_odometry`,
+:func:`offboard.link.fastcodec.decode_attitude_target`) that produce and accept
+exactly what pymavlink does, at a fraction of its per-message cost; anything they
+do not recognise (and everything when signing is on) takes pymavlink's path.
+
+Transport, signing and the per-datagram parse are the app's
+(:mod:`offboard.link.connection`); every MAVLink number and mode is
+:mod:`offboard.link.protocol`'s. This module is the SITL's MAVLink face, one file:
+transport loop, dispatch, commands, telemetry and lockstep pacing share the server's
+state and clock and are cohesive.
 
 Commands: a parameter a command does not use may be NaN (MAVSDK sends them so);
 a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
@@ -53,10 +59,10 @@ a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import random
-import select
 import signal
 import socket
 import sys
@@ -67,39 +73,41 @@ from typing import Any, ClassVar
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import contextlib
-
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.geometry import rot_to_euler, rot_to_quat
+from offboard.link import protocol as proto
 from offboard.link.connection import (
     default_busy_poll_s,
-    guard_stream_timestamps,
-    is_loopback,
-    reset_parser,
+    open_connection,
+    parse_datagram,
+    read_datagrams,
+    setup_signing,
+    wait_readable,
 )
-from offboard.link.fastcodec import pack_frame
+from offboard.link.fastcodec import (
+    FAST_CODECS,
+    FRAME_OVERHEAD,
+    ODOMETRY_CHILD_FRAME,
+    ODOMETRY_ESTIMATOR,
+    ODOMETRY_FRAME,
+    ODOMETRY_QUALITY,
+    SET_ATTITUDE_TARGET_ID,
+    decode_attitude_target,
+    encode_odometry,
+)
+from offboard.link.protocol import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_UNSUPPORTED,
+)
 from offboard.log import CsvLogWriter
-from sitl.autopilot import (
-    ACCEPTED,
-    DENIED,
-    FORCE_MAGIC,
-    UNSUPPORTED,
-    Autopilot,
-    AutopilotConfig,
-)
-from sitl.dynamics import Plant
-
-try:  # pymavlink uses fastcrc when it is there; so do the fast codecs below
-    from fastcrc.crc16 import mcrf4xx as _crc16
-except ImportError:  # pragma: no cover - then the generic pymavlink path is used
-    _crc16 = None
+from sitl.autopilot import Autopilot, AutopilotConfig
+from sitl.dynamics import OMEGA, POS, ROT, VEL, Plant
 
 SYSID, COMPID = 1, 1
-# MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (1024): current common.xml calls the bit
-# RESERVED3 and pymavlink no longer names it, so it is spelled out here.
-CAP_SET_ACTUATOR_TARGET = 1024
+AUTOPILOT_UID = 0x5317  # AUTOPILOT_VERSION.uid of this SITL
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: SYSTEM_TIME is this plus sim time
 
 # Default telemetry rates (Hz); SET_MESSAGE_INTERVAL changes them up to the physics rate.
@@ -117,6 +125,32 @@ DEFAULT_RATES_HZ: dict[str, float] = {
 }
 MSG_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ}
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
+# With a signing key only RADIO_STATUS may come unsigned (as ArduPilot allows).
+UNSIGNED_OK = frozenset({proto.MSG_RADIO_STATUS})
+# Reads per connection per poll, at most (a flood cannot starve the physics).
+MAX_READS_PER_POLL = 1000
+# Lockstep: the longest a poll blocks, and the wall time after which a frozen state is
+# re-published until the first answer.
+LOCKSTEP_POLL_MAX_S = 0.5
+REPUBLISH_S = 0.5
+# Real time: the longest a poll blocks, and the most physics steps per catch-up.
+REALTIME_POLL_MAX_S = 0.01
+MAX_CATCHUP_STEPS = 200
+TRUTH_FLUSH_S = 0.1  # the truth log reaches the OS this often (wall time)
+# What SYS_STATUS reports present, enabled and healthy.
+SENSORS = (proto.MAV_SYS_STATUS_SENSOR_3D_GYRO | proto.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | proto.MAV_SYS_STATUS_SENSOR_3D_MAG | proto.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | proto.MAV_SYS_STATUS_SENSOR_GPS | proto.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+           | proto.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+BATTERY_MV, BATTERY_REMAINING_PCT = 16000, 100  # SYS_STATUS: a full 4S battery
+# HIGHRES_IMU's constant fields: magnetic field (gauss), pressure (hPa), temperature (C),
+# and what it flags as updated (accelerometer, gyro, absolute pressure).
+IMU_MAG_GAUSS = (0.2, 0.0, 0.4)
+IMU_PRESSURE_HPA = 1013.25
+IMU_TEMPERATURE_C = 20.0
+IMU_FIELDS = proto.HIGHRES_IMU_UPDATED_ACCEL_GYRO | proto.HIGHRES_IMU_UPDATED_ABS_PRESSURE
+IMU_GRAVITY_M_S2 = 9.8  # the specific force an accelerometer at rest reads
+_SAT_ID_LO = SET_ATTITUDE_TARGET_ID & 0xFF  # the fast path's first look: the id's low byte
 TRUTH_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "qw", "qx", "qy",
                  "qz", "p_rad_s", "q_rad_s", "r_rad_s", "mass_kg", "j1_kg_m2", "j2_kg_m2",
                  "j3_kg_m2", "bx_m_s2", "by_m_s2", "bz_m_s2", "thrust_n", "tau_x_nm", "tau_y_nm",
@@ -188,7 +222,7 @@ class SitlServer:
         self._fds = [c.fd for c in self.conns if getattr(c, "fd", None) is not None]
         # Hand-rolled codecs for the two hot messages (byte for byte what pymavlink does);
         # signing needs pymavlink's own path.
-        self._fast = _crc16 is not None and not opts.signing_key
+        self._fast = FAST_CODECS and not opts.signing_key
         self.truth: CsvLogWriter | None = None
         if opts.truth_log:
             Path(opts.truth_log).parent.mkdir(parents=True, exist_ok=True)
@@ -206,29 +240,14 @@ class SitlServer:
 
     # ------------------------------------------------------------------ transport
     def _open(self, url: str, bind: str | None) -> Any:
-        conn = mavutil.mavlink_connection(url, source_system=SYSID, source_component=COMPID,
-                                          dialect="common", autoreconnect=False)
-        if bind and url.startswith("udpout:"):
-            host, port = bind.rsplit(":", 1)
-            conn.port.bind((host, int(port)))
-        elif url.startswith("udpout:") and is_loopback(conn.destination_addr[0]):
-            # unbound, the kernel would bind 0.0.0.0 at the first send: reachable from
-            # every interface, and every datagram read is obeyed
-            conn.port.bind(("127.0.0.1", 0))
-        conn.mav.robust_parsing = True
+        # A udpout left unbound would be bound to every interface at the first send, and
+        # every datagram read is obeyed: open_connection binds it to loopback.
+        conn = open_connection(url, SYSID, COMPID, bind)
         if self.opts.signing_key:
-            conn.setup_signing(self.opts.signing_key, sign_outgoing=True,
-                               allow_unsigned_callback=self._allow_unsigned)
-            guard_stream_timestamps(conn.mav)
+            setup_signing(conn, self.opts.signing_key, self.counters,
+                          allow_unsigned=UNSIGNED_OK)
         self.conns.append(conn)
         return conn
-
-    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
-        # With a key, only RADIO_STATUS may pass unsigned (as ArduPilot does).
-        ok = msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
-        if not ok:
-            self.counters["rx_unsigned_rejected"] += 1
-        return ok
 
     def bad_signatures(self) -> int:
         """Frames whose signature failed the check (pymavlink's count, every link)."""
@@ -257,46 +276,27 @@ class SitlServer:
     def poll(self, timeout_s: float, answer_to: int | None = None) -> None:
         """Wait up to ``timeout_s`` for input, then read and dispatch everything available;
         with ``answer_to`` (a published state time, us) stop as soon as it is answered."""
-        fds = self._fds
-        if fds and timeout_s > 0:
-            try:
-                select.select(fds, [], [], timeout_s)
-            except (OSError, ValueError):
-                time.sleep(timeout_s)
-        elif timeout_s > 0:
-            time.sleep(timeout_s)
+        if timeout_s > 0:
+            wait_readable(self._fds, timeout_s)
         fast = self._fast
+        counters = self.counters
         for c in self.conns:
             udp = isinstance(c, mavutil.mavudp)
             mav = c.mav
-            for _ in range(1000):
-                try:
-                    data = c.recv() if udp else c.recv(4096)
-                except (OSError, ValueError):
-                    break
-                if not data:
-                    break
-                if fast and udp and len(data) > 12 and data[7] == 82:  # SET_ATTITUDE_TARGET
+            for data in read_datagrams(c, udp, MAX_READS_PER_POLL):
+                if fast and udp and len(data) > FRAME_OVERHEAD and data[7] == _SAT_ID_LO:
                     sp = decode_attitude_target(data)
                     if sp is not None:
-                        self.counters["rx_msgs"] += 1
+                        counters["rx_msgs"] += 1
                         self._attitude_target(*sp)
                         if answer_to is not None and self._answered(answer_to):
                             return
                         continue
-                try:
-                    msgs = mav.parse_buffer(data)
-                except Exception:  # pymavlink raises on some malformed input
-                    self.counters["rx_bad_frame"] += 1
-                    msgs = None
-                    if not udp:
-                        continue
-                if udp and mav.buf_index < len(mav.buf):
-                    # A datagram holds whole frames: a partial one left over (truncated, or
-                    # a length byte that lies) must not swallow the next datagram.
-                    self.counters["rx_bad_frame"] += 1
-                    reset_parser(mav)
-                for m in msgs or ():
+                # a parser exception and the partial frame it left count apart (1 or 2)
+                msgs, dropped = parse_datagram(mav, data, udp, count_leftover_after_error=True)
+                if dropped:
+                    counters["rx_bad_frame"] += dropped
+                for m in msgs:
                     self._dispatch(m, c)
                 if answer_to is not None and self._answered(answer_to):
                     return
@@ -361,7 +361,7 @@ class SitlServer:
         try:
             result = self.command(m.command, p)
         except (ValueError, OverflowError):  # int() of a NaN or infinite parameter
-            result = DENIED
+            result = MAV_RESULT_DENIED
         self.send(self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(),
                                               m.get_srcComponent()))
 
@@ -370,67 +370,67 @@ class SitlServer:
         t = self._now_s()
         ap = self.ap
         # An unused parameter may be NaN (MAVSDK sends NaN for every one it does not set).
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == proto.MAV_CMD_COMPONENT_ARM_DISARM:
             if not math.isfinite(p[0]):
-                return DENIED
-            return ap.arm(t, p[0] > 0.5, p[1] == FORCE_MAGIC)
-        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not (math.isfinite(p[0]) and math.isfinite(p[1])) or not int(p[0]) & 1:
-                return DENIED
+                return MAV_RESULT_DENIED
+            return ap.arm(t, p[0] > 0.5, p[1] == proto.ARM_FORCE_MAGIC)
+        if cmd == proto.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])) or not (
+                    int(p[0]) & proto.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+                return MAV_RESULT_DENIED
             sub = int(p[2]) if math.isfinite(p[2]) else 0
             return ap.set_mode(t, (int(p[1]), sub), "commanded")
-        if cmd == mavlink.MAV_CMD_NAV_LAND:
+        if cmd == proto.MAV_CMD_NAV_LAND:
             return ap.land(t)
-        if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
-            mode = (4, 3) if ap.cfg.dialect == "px4" else (5, 0)
-            return ap.set_mode(t, mode, "commanded")
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+        if cmd == proto.MAV_CMD_NAV_LOITER_UNLIM:
+            return ap.set_mode(t, proto.hold_mode_of(ap.cfg.dialect)[1], "commanded")
+        if cmd == proto.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self.set_interval(int(p[0]), p[1])
-        if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+        if cmd == proto.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int(p[0])
             name = MSG_NAMES.get(mid)
             if name is None:
-                return DENIED
+                return MAV_RESULT_DENIED
             iv = self.intervals_us[name]
             self.send(self.mav.message_interval_encode(mid, -1 if iv is None else iv))
-            return ACCEPTED
-        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return MAV_RESULT_ACCEPTED
+        if cmd == proto.MAV_CMD_REQUEST_MESSAGE:
             return self.request_message(int(p[0]))
-        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        return UNSUPPORTED
+        if cmd == proto.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self.request_message(proto.MSG_AUTOPILOT_VERSION)
+        return MAV_RESULT_UNSUPPORTED
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
         """SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default, else any interval
         no shorter than the physics step (rounded to whole steps)."""
         name = MSG_NAMES.get(msg_id)
         if name is None or not math.isfinite(interval_us):
-            return DENIED
+            return MAV_RESULT_DENIED
         if interval_us < 0:
             self.intervals_us[name] = None
             self._other_due_us = 0
-            return ACCEPTED
+            return MAV_RESULT_ACCEPTED
         if interval_us == 0:
             iv = int(round(1e6 / DEFAULT_RATES_HZ[name]))
         else:
             if interval_us < self.dt_us:
-                return DENIED
+                return MAV_RESULT_DENIED
             iv = int(round(interval_us / self.dt_us)) * self.dt_us
         self.intervals_us[name] = iv
         self.next_due_us[name] = self.t_us
         self._other_due_us = 0
-        return ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def request_message(self, msg_id: int) -> int:
         """MAV_CMD_REQUEST_MESSAGE: send the message once."""
-        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        if msg_id == proto.MSG_AUTOPILOT_VERSION:
             self.send_autopilot_version()
-            return ACCEPTED
+            return MAV_RESULT_ACCEPTED
         name = MSG_NAMES.get(msg_id)
         if name is None:
-            return DENIED
+            return MAV_RESULT_DENIED
         self._send_stream(name)
-        return ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _token(self, stamp_us: int) -> None:
         if self._token_us is None or stamp_us > self._token_us:
@@ -497,7 +497,7 @@ class SitlServer:
                 return
 
     def _send_param(self, name: str, value: float, is_int: bool, index: int) -> None:
-        ptype = mavlink.MAV_PARAM_TYPE_INT32 if is_int else mavlink.MAV_PARAM_TYPE_REAL32
+        ptype = proto.MAV_PARAM_TYPE_INT32 if is_int else proto.MAV_PARAM_TYPE_REAL32
         count = len(self.ap.params)
         self.send(self.mav.param_value_encode(name.encode(), float(value), ptype, count, index))
 
@@ -517,7 +517,7 @@ class SitlServer:
     def _state(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...],
                               tuple[float, ...]]:
         s = self.plant.s
-        pos, vel, rot, om = s[0:3], s[3:6], s[6:15], s[15:18]
+        pos, vel, rot, om = s[POS], s[VEL], s[ROT], s[OMEGA]
         nz = self.opts.noise
         if nz.active:
             g = self.rng.gauss
@@ -538,9 +538,10 @@ class SitlServer:
             self.send_heartbeat()
             return
         if name == "SYS_STATUS":
-            sensors = 1 | 2 | 4 | 8 | 32 | 1024 | 32768  # gyro acc mag baro flow? motors rc
+            sensors = SENSORS
             self.send(self.mav.sys_status_encode(
-                sensors, sensors, sensors, 0, 16000, -1, 100, 0, min(self.comm_errors(), 65535),
+                sensors, sensors, sensors, 0, BATTERY_MV, -1, BATTERY_REMAINING_PCT, 0,
+                min(self.comm_errors(), 65535),
                 min(self.counters["rx_unsigned_rejected"], 65535),
                 min(self.bad_signatures(), 65535), 0, 0))
             return
@@ -563,13 +564,14 @@ class SitlServer:
                   rot[1] * vel[0] + rot[4] * vel[1] + rot[7] * vel[2],
                   rot[2] * vel[0] + rot[5] * vel[1] + rot[8] * vel[2])
             if self._fast:
-                self.send_frame(encode_odometry(self.mav.seq, self.t_us, pos, q, vb, om))
+                self.send_frame(encode_odometry(self.mav.seq, SYSID, COMPID, self.t_us, pos, q,
+                                                vb, om))
             else:
                 nan21 = [math.nan] * 21
                 self.send(self.mav.odometry_encode(
-                    self.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                    self.t_us, ODOMETRY_FRAME, ODOMETRY_CHILD_FRAME,
                     pos[0], pos[1], pos[2], list(q), vb[0], vb[1], vb[2], om[0], om[1], om[2],
-                    nan21, nan21, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+                    nan21, nan21, 0, ODOMETRY_ESTIMATOR, ODOMETRY_QUALITY))
             self._published_us = self.t_us
         elif name == "LOCAL_POSITION_NED":
             self.send(self.mav.local_position_ned_encode(t_ms, *pos, *vel))
@@ -586,29 +588,31 @@ class SitlServer:
             on_g = self.plant.on_ground
             # specific force in body: R^T (v' - g u3) = -T/m u3 + R^T b (on the ground: -g u3)
             if on_g:
-                f = (-rot[6] * 9.8, -rot[7] * 9.8, -rot[8] * 9.8)
+                g = IMU_GRAVITY_M_S2
+                f = (-rot[6] * g, -rot[7] * g, -rot[8] * g)
             else:
                 f = (rot[0] * b[0] + rot[3] * b[1] + rot[6] * b[2],
                      rot[1] * b[0] + rot[4] * b[1] + rot[7] * b[2],
                      rot[2] * b[0] + rot[5] * b[1] + rot[8] * b[2] - thrust / m)
-            self.send(self.mav.highres_imu_encode(self.t_us, *f, *om, 0.2, 0.0, 0.4, 1013.25,
-                                                  0.0, -pos[2], 20.0, 0x3F | 0x200))
+            self.send(self.mav.highres_imu_encode(self.t_us, *f, *om, *IMU_MAG_GAUSS,
+                                                  IMU_PRESSURE_HPA, 0.0, -pos[2],
+                                                  IMU_TEMPERATURE_C, IMU_FIELDS))
 
     def send_heartbeat(self) -> None:
         """HEARTBEAT: QUADROTOR, the dialect's autopilot id and custom mode."""
         ap = self.ap
-        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, ap.autopilot_id,
+        self.send(self.mav.heartbeat_encode(proto.MAV_TYPE_QUADROTOR, ap.autopilot_id,
                                             ap.base_mode(), ap.custom_mode(), ap.system_status()))
 
     def send_autopilot_version(self) -> None:
         """AUTOPILOT_VERSION with MAVLink 2, SET_ATTITUDE_TARGET and SET_ACTUATOR_TARGET."""
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | CAP_SET_ACTUATOR_TARGET
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = (proto.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | proto.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | proto.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+                | proto.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | proto.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
         self.send(self.mav.autopilot_version_encode(
-            caps, self.ap.version_int(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5317))
+            caps, self.ap.version_int(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, AUTOPILOT_UID))
 
     def _telemetry_due(self, include_odometry: bool = True) -> None:
         """Send every stream that is due (ODOMETRY only with ``include_odometry``)."""
@@ -650,15 +654,16 @@ class SitlServer:
 
     def _truth_row(self) -> tuple[Any, ...]:
         s = self.plant.s
-        q = rot_to_quat(tuple(s[6:15]))  # type: ignore[arg-type]
+        q = rot_to_quat(s[ROT])  # type: ignore[arg-type]
         thrust, tau = self.ap.actuator_output()
         b = self.plant.disturbance()
-        return (self.t_us * 1e-6, *s[0:6], *q, *s[15:18], self.plant.mass_kg,
+        return (self.t_us * 1e-6, *s[POS], *s[VEL], *q, *s[OMEGA], self.plant.mass_kg,
                 *self.plant.j_kg_m2, *b, thrust, *tau, int(self.ap.armed),
                 self.ap.custom_mode(), int(self.plant.on_ground))
 
     def _drain_truth(self) -> None:
-        """Write the pending truth rows; flush them to the OS every 0.1 s of wall time."""
+        """Write the pending truth rows; flush them to the OS every TRUTH_FLUSH_S of wall
+        time."""
         if self.truth is None:
             return
         rows = self._truth_rows
@@ -667,7 +672,7 @@ class SitlServer:
                 self.truth.write(row)
             rows.clear()
         now = time.monotonic()
-        if now - self._last_flush_wall >= 0.1:
+        if now - self._last_flush_wall >= TRUTH_FLUSH_S:
             self.truth.flush()
             self._last_flush_wall = now
 
@@ -695,18 +700,18 @@ class SitlServer:
         while not self._done():
             target = t0 + int((time.monotonic() - wall0) * speed * 1e6)
             n = 0
-            while self.t_us + self.dt_us <= target and n < 200:
+            while self.t_us + self.dt_us <= target and n < MAX_CATCHUP_STEPS:
                 self.physics_step()
                 self._telemetry_due()
                 n += 1
-            if n == 200:
+            if n == MAX_CATCHUP_STEPS:
                 self.counters["overruns"] += 1
             self._drain_truth()
             if until_token and self._published_us is not None \
                     and self._answered(self._published_us):
                 return
             wait = (self.t_us + self.dt_us - target) / (speed * 1e6)
-            self.poll(max(0.0, min(wait, 0.01)))
+            self.poll(max(0.0, min(wait, REALTIME_POLL_MAX_S)))
 
     def _period_us(self) -> int:
         iv = self.intervals_us.get("ODOMETRY")
@@ -735,12 +740,12 @@ class SitlServer:
             wait_start = time.monotonic()
             if spin_s and self._engaged and self._spin_for_answer(pub, spin_s):
                 continue
-            self.poll(min(timeout, 0.5))
+            self.poll(min(timeout, LOCKSTEP_POLL_MAX_S))
             if pub is not None and self._answered(pub):
                 continue
             waited = time.monotonic() - wait_start
             if not self._engaged:
-                if time.monotonic() - last_pub_wall >= 0.5:
+                if time.monotonic() - last_pub_wall >= REPUBLISH_S:
                     self.send_heartbeat()
                     self._send_stream("ODOMETRY")  # re-publish the frozen state
                     last_pub_wall = time.monotonic()
@@ -769,49 +774,6 @@ class SitlServer:
         for c in self.conns:
             with contextlib.suppress(OSError):
                 c.close()
-
-
-_SAT = mavlink.MAVLink_set_attitude_target_message
-_SAT_UNPACK = _SAT.unpacker.unpack
-_SAT_SIZE = _SAT.unpacker.size
-_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
-_ODO = mavlink.MAVLink_odometry_message
-_ODO_PACK = _ODO.unpacker.pack
-_ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
-_NAN42 = (math.nan,) * 42
-
-
-def decode_attitude_target(data: bytes) -> tuple[Any, ...] | None:
-    """One datagram holding exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET with a
-    good CRC -> ``(time_boot_ms, q, (roll, pitch, yaw rate), thrust, target_system,
-    target_component, type_mask)``; anything else -> None (then pymavlink parses it).
-
-    The same checks and payload rules as pymavlink's parser (zero-padded truncated
-    payload, extra bytes ignored), without its generic per-message machinery.
-    """
-    n = len(data)
-    if (n < 12 or data[0] != 0xFD or n != data[1] + 12 or data[2] != 0 or data[7] != 82
-            or data[8] != 0 or data[9] != 0):
-        return None
-    if _crc16(data[1:-2] + _SAT_CRC_EXTRA, 0xFFFF) != data[-2] | (data[-1] << 8):
-        return None
-    payload = data[10:-2]
-    if len(payload) < _SAT_SIZE:
-        payload += bytes(_SAT_SIZE - len(payload))
-    (tb, q0, q1, q2, q3, roll, pitch, yaw, thrust, ts, tc, mask) = _SAT_UNPACK(
-        payload[:_SAT_SIZE])
-    return tb, (q0, q1, q2, q3), (roll, pitch, yaw), thrust, ts, tc, mask
-
-
-def encode_odometry(seq: int, t_us: int, pos: Any, q: Any, vel_body: Any, omega: Any) -> bytes:
-    """The ODOMETRY frame the SITL sends (LOCAL_NED / BODY_FRD, covariances unknown,
-    NAIVE estimator, quality 100), packed exactly as pymavlink packs it."""
-    payload = _ODO_PACK(t_us, pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], vel_body[0],
-                        vel_body[1], vel_body[2], omega[0], omega[1], omega[2], *_NAN42,
-                        mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, 0,
-                        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
-    return pack_frame(seq, SYSID, COMPID, mavlink.MAVLINK_MSG_ID_ODOMETRY, _ODO_CRC_EXTRA,
-                      payload)
 
 
 def _param_id(raw: Any) -> str:

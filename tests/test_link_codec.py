@@ -1,4 +1,6 @@
-"""The app's fast ODOMETRY decoder agrees with pymavlink, and refuses what it cannot take."""
+"""The fast codecs (offboard.link.fastcodec) agree with pymavlink byte for byte, and refuse
+what they cannot take: the app's ODOMETRY decoder and setpoint encoder, the SITL's ODOMETRY
+encoder and setpoint decoder."""
 
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.link.messages import decode_odometry, odometry_to_state
+from offboard.link.fastcodec import decode_odometry
+from offboard.link.messages import odometry_to_state
 
 f32 = st.floats(-1e6, 1e6, allow_nan=False, width=32)
 NAN21 = [math.nan] * 21
@@ -174,3 +177,64 @@ def test_busy_poll_only_with_two_cpus(monkeypatch: pytest.MonkeyPatch) -> None:
     assert connection.default_busy_poll_s() == 0.0  # one CPU: spinning would starve the peer
     monkeypatch.setattr(connection.os, "sched_getaffinity", lambda _pid: {0, 1})
     assert connection.default_busy_poll_s() == connection.BUSY_POLL_S > 0.0
+
+
+# ------------------------------------------------------------------ the SITL's fast codecs
+# The SITL's side of the lockstep exchange (ODOMETRY out, SET_ATTITUDE_TARGET in) must
+# agree with pymavlink byte for byte (tests/test_sitl_link.py's end-to-end tests exercise
+# them over the link as well).
+SITL_IDS = (1, 1)  # the SITL's sysid, compid
+_f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=150, deadline=None)
+@given(seq=st.integers(0, 255), t_us=st.integers(0, 2**64 - 1),
+       vals=st.lists(_f32, min_size=13, max_size=13))
+def test_fast_odometry_encoder_matches_pymavlink(seq: int, t_us: int, vals: list[float]) -> None:
+    from offboard.link.fastcodec import encode_odometry
+
+    pos, q, vb, om = vals[0:3], vals[3:7], vals[7:10], vals[10:13]
+    mav = mavlink.MAVLink(None, *SITL_IDS)
+    mav.seq = seq
+    ref = mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                              *pos, q, *vb, *om, [math.nan] * 21, [math.nan] * 21, 0,
+                              mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100).pack(mav)
+    assert encode_odometry(seq, *SITL_IDS, t_us, pos, q, vb, om) == ref
+
+
+@settings(max_examples=150, deadline=None)
+@given(tb=st.integers(0, 2**32 - 1), vals=st.lists(_f32, min_size=8, max_size=8),
+       ids=st.tuples(st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)),
+       seq=st.integers(0, 255), cut=st.integers(0, 3))
+def test_fast_attitude_target_decoder_matches_pymavlink(tb: int, vals: list[float],
+                                                        ids: tuple[int, int, int], seq: int,
+                                                        cut: int) -> None:
+    from offboard.link.fastcodec import decode_attitude_target
+
+    tx = mavlink.MAVLink(None, 245, 191)
+    tx.seq = seq
+    frame = tx.set_attitude_target_encode(tb, ids[0], ids[1], ids[2], vals[:4], *vals[4:]
+                                          ).pack(tx)
+    rx = mavlink.MAVLink(None, 1, 1)
+    rx.robust_parsing = True
+    ref = rx.parse_buffer(frame)[0]
+    got = decode_attitude_target(frame)
+    assert got is not None
+
+    def same(a: float, b: float) -> bool:
+        return a == b or (math.isnan(a) and math.isnan(b))
+
+    tb2, q, rates, thrust, ts, tc, mask = got
+    assert (tb2, ts, tc, mask) == (ref.time_boot_ms, ref.target_system, ref.target_component,
+                                   ref.type_mask)
+    want = (*ref.q, ref.body_roll_rate, ref.body_pitch_rate, ref.body_yaw_rate, ref.thrust)
+    assert all(same(a, b) for a, b in zip((*q, *rates, thrust), want))
+    # a bad CRC, a second frame, a cut frame, a signed flag: left to pymavlink
+    bad = bytearray(frame)
+    bad[-1 - cut] ^= 0x01
+    assert decode_attitude_target(bytes(bad)) is None
+    assert decode_attitude_target(frame + frame) is None
+    assert decode_attitude_target(frame[:-1 - cut]) is None
+    signed = bytearray(frame)
+    signed[2] = 1
+    assert decode_attitude_target(bytes(signed)) is None

@@ -17,8 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from sitl_helpers import (
     ACCEPTED,
     ATT_IGN,
@@ -791,62 +789,3 @@ def test_bad_input_is_counted_and_survived(sitl: Any) -> None:
     errs = c.latest("SYS_STATUS").errors_comm
     assert base + sent_errors <= errs <= base + 20 * 40  # bounded: a few per garbage datagram
     assert p.proc.poll() is None
-
-
-# ---------------------------------------------------------------------------- fast codecs
-# The server's hand-rolled codecs for its two hot messages must agree with pymavlink
-# byte for byte (the end-to-end tests above exercise them over the link as well).
-_f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
-
-
-@settings(max_examples=150, deadline=None)
-@given(seq=st.integers(0, 255), t_us=st.integers(0, 2**64 - 1),
-       vals=st.lists(_f32, min_size=13, max_size=13))
-def test_fast_odometry_encoder_matches_pymavlink(seq: int, t_us: int, vals: list[float]) -> None:
-    from sitl import server
-
-    pos, q, vb, om = vals[0:3], vals[3:7], vals[7:10], vals[10:13]
-    mav = mavlink.MAVLink(None, server.SYSID, server.COMPID)
-    mav.seq = seq
-    ref = mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                              *pos, q, *vb, *om, [math.nan] * 21, [math.nan] * 21, 0,
-                              mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100).pack(mav)
-    assert server.encode_odometry(seq, t_us, pos, q, vb, om) == ref
-
-
-@settings(max_examples=150, deadline=None)
-@given(tb=st.integers(0, 2**32 - 1), vals=st.lists(_f32, min_size=8, max_size=8),
-       ids=st.tuples(st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)),
-       seq=st.integers(0, 255), cut=st.integers(0, 3))
-def test_fast_attitude_target_decoder_matches_pymavlink(tb: int, vals: list[float],
-                                                        ids: tuple[int, int, int], seq: int,
-                                                        cut: int) -> None:
-    from sitl import server
-
-    tx = mavlink.MAVLink(None, 245, 191)
-    tx.seq = seq
-    frame = tx.set_attitude_target_encode(tb, ids[0], ids[1], ids[2], vals[:4], *vals[4:]
-                                          ).pack(tx)
-    rx = mavlink.MAVLink(None, 1, 1)
-    rx.robust_parsing = True
-    ref = rx.parse_buffer(frame)[0]
-    got = server.decode_attitude_target(frame)
-    assert got is not None
-
-    def same(a: float, b: float) -> bool:
-        return a == b or (math.isnan(a) and math.isnan(b))
-
-    tb2, q, rates, thrust, ts, tc, mask = got
-    assert (tb2, ts, tc, mask) == (ref.time_boot_ms, ref.target_system, ref.target_component,
-                                   ref.type_mask)
-    want = (*ref.q, ref.body_roll_rate, ref.body_pitch_rate, ref.body_yaw_rate, ref.thrust)
-    assert all(same(a, b) for a, b in zip((*q, *rates, thrust), want))
-    # a bad CRC, a second frame, a cut frame, a signed flag: left to pymavlink
-    bad = bytearray(frame)
-    bad[-1 - cut] ^= 0x01
-    assert server.decode_attitude_target(bytes(bad)) is None
-    assert server.decode_attitude_target(frame + frame) is None
-    assert server.decode_attitude_target(frame[:-1 - cut]) is None
-    signed = bytearray(frame)
-    signed[2] = 1
-    assert server.decode_attitude_target(bytes(signed)) is None

@@ -14,6 +14,12 @@ frame), which pymavlink's tools read.
 
 With a signing key, only correctly signed MAVLink 2 frames are accepted, and a
 forged frame cannot lock a sender out (see :func:`guard_stream_timestamps`).
+
+The transport's parts are functions that the bundled SITL's server uses as well:
+:func:`open_connection` (URL, robust parsing, loopback binding), :func:`setup_signing`
+(signing, the replay guard, rejections counted), :func:`wait_readable` and
+:func:`read_datagrams` (wait, then read without blocking), :func:`parse_datagram` (one
+parse per datagram, a partial frame dropped).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import os
 import select
 import struct
 import time
+from collections.abc import Collection, Iterator, MutableMapping, Sequence
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -33,6 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard.link.fastcodec import (
     FAST_ENCODE,
     FAST_ODOMETRY,
+    MAGIC_V2,
     decode_odometry,
     encode_attitude_target,
 )
@@ -61,6 +69,105 @@ class LinkError(Exception):
     """The link cannot be opened or used; the message names the URL."""
 
 
+def open_connection(url: str, sysid: int, compid: int, bind: str | None = None) -> Any:
+    """A pymavlink connection for ``url`` (``DEVICE,BAUD`` for a serial port), sending as
+    ``sysid``/``compid`` in the common dialect, with robust parsing and no reconnecting.
+
+    A ``udpout:`` socket is bound to ``bind`` (``HOST:PORT``) when given; otherwise a UDP
+    client (``udpout:``, ``udpbcast:``) that sends to a loopback address is bound to an
+    ephemeral port on 127.0.0.1, where the kernel would bind every interface at the first
+    send (so any host could talk to it). Errors are pymavlink's / the OS's, unwrapped.
+    """
+    dev, baud = url.rsplit(",", 1) if "," in url else (url, "115200")
+    conn = mavutil.mavlink_connection(dev, baud=int(baud), source_system=sysid,
+                                      source_component=compid, dialect="common",
+                                      autoreconnect=False)
+    if isinstance(conn, mavutil.mavudp) and not conn.udp_server:
+        if bind and not conn.broadcast:
+            host, port = bind.rsplit(":", 1)
+            conn.port.bind((host, int(port)))
+        elif is_loopback(conn.destination_addr[0]):
+            with contextlib.suppress(OSError):  # already bound (pymavlink on Windows)
+                conn.port.bind(("127.0.0.1", 0))
+    conn.mav.robust_parsing = True
+    return conn
+
+
+def setup_signing(conn: Any, key: bytes, counters: MutableMapping[str, int],
+                  counter: str = "rx_unsigned_rejected", link_id: int | None = None,
+                  allow_unsigned: Collection[int] = ()) -> None:
+    """Sign every frame ``conn`` sends with ``key``, accept only frames correctly signed
+    with it, and guard the replay timestamps (:func:`guard_stream_timestamps`).
+
+    A frame dropped for its signature (unsigned, or signed with another key) counts in
+    ``counters[counter]``; the message ids in ``allow_unsigned`` may come unsigned.
+    ``link_id`` None lets pymavlink number the link.
+    """
+    def allow(mav: Any, msg_id: int) -> bool:
+        if msg_id in allow_unsigned:
+            return True
+        counters[counter] += 1
+        return False
+
+    conn.setup_signing(key, sign_outgoing=True, link_id=link_id, allow_unsigned_callback=allow)
+    guard_stream_timestamps(conn.mav)
+
+
+def wait_readable(fds: Sequence[int], timeout_s: float) -> None:
+    """Wait up to ``timeout_s`` until one of ``fds`` is readable (sleep if there is none)."""
+    if timeout_s > 0.0:
+        if fds:
+            try:
+                select.select(fds, [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(timeout_s)
+        else:
+            time.sleep(timeout_s)
+
+
+def read_datagrams(conn: Any, udp: bool, max_reads: int) -> Iterator[bytes]:
+    """What is waiting on ``conn``, without blocking: each UDP datagram, or each chunk of a
+    stream (up to 4096 bytes), until a read returns nothing or fails, at most
+    ``max_reads`` reads."""
+    recv = conn.recv
+    for _ in range(max_reads):
+        try:
+            data = recv() if udp else recv(4096)
+        except (OSError, ValueError):
+            return
+        if not data:
+            return
+        yield data
+
+
+def parse_datagram(mav: Any, data: bytes, udp: bool,
+                   count_leftover_after_error: bool = False) -> tuple[Sequence[Any], int]:
+    """Parse one datagram (or stream chunk) once: ``(messages, frames dropped)``.
+
+    The messages include pymavlink's BAD_DATA ones, for the caller to count. A parser
+    exception drops what was read (1). On UDP a datagram is a whole number of frames: a
+    partial frame left at its end (truncated, or a length byte that lies) is dropped (1)
+    and the parser reset, so it cannot swallow the next datagram. After an exception the
+    leftover counts apart only with ``count_leftover_after_error`` (the SITL's rule: 1 or
+    2); else the datagram counts once and its leftover goes with it (the app's rule).
+    """
+    try:
+        msgs = mav.parse_buffer(data)
+    except Exception:  # pymavlink raises on some malformed input
+        if not udp:
+            return (), 1
+        if not count_leftover_after_error:
+            reset_parser(mav)
+            return (), 1
+        dropped, msgs = 1, None
+    else:
+        dropped = 0
+    if udp and mav.buf_index < len(mav.buf):
+        dropped += 1
+        reset_parser(mav)
+    return msgs or (), dropped
+
+
 class Link:
     """One MAVLink endpoint with counters, optional tlog and optional signing."""
 
@@ -68,20 +175,12 @@ class Link:
                  signing_key: bytes | None = None, link_id: int = 0) -> None:
         self.url = url
         try:
-            dev, baud = url.rsplit(",", 1) if "," in url else (url, "115200")
-            self.conn = mavutil.mavlink_connection(dev, baud=int(baud), source_system=sysid,
-                                                   source_component=compid, dialect="common",
-                                                   autoreconnect=False)
+            self.conn = open_connection(url, sysid, compid)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
         except Exception as exc:  # pyserial raises its own SerialException
             raise LinkError(f"cannot open {url}: {exc}") from None
-        if (isinstance(self.conn, mavutil.mavudp) and not self.conn.udp_server
-                and is_loopback(self.conn.destination_addr[0])):
-            with contextlib.suppress(OSError):  # a udpout to loopback listens on loopback
-                self.conn.port.bind(("127.0.0.1", 0))
         self.mav = self.conn.mav
-        self.mav.robust_parsing = True
         self.sysid = sysid
         self.compid = compid
         self.counters = {"rx_msgs": 0, "rx_bad": 0, "tx_msgs": 0, "rx_bytes": 0,
@@ -92,13 +191,7 @@ class Link:
         self._fast = FAST_ODOMETRY and self._is_udp and signing_key is None
         self._fast_tx = FAST_ENCODE and signing_key is None
         if signing_key is not None:
-            self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id,
-                                    allow_unsigned_callback=self._allow_unsigned)
-            guard_stream_timestamps(self.mav)
-
-    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
-        self.counters["rx_unsigned_rejected"] += 1
-        return False
+            setup_signing(self.conn, signing_key, self.counters, link_id=link_id)
 
     def fileno(self) -> int | None:
         """The file descriptor to wait on, if the transport has one."""
@@ -110,51 +203,32 @@ class Link:
         With ``until_state`` it returns as soon as it has decoded a state (ODOMETRY) by the
         fast path; what arrived after it stays queued for the next call (lockstep's
         critical path skips the empty read that would end the loop)."""
-        fd = self.fileno()
         if timeout_s > 0.0:
-            if fd is not None:
-                try:
-                    select.select([fd], [], [], timeout_s)
-                except (OSError, ValueError):
-                    time.sleep(timeout_s)
-            else:
-                time.sleep(timeout_s)
+            fd = self.fileno()
+            wait_readable(() if fd is None else (fd,), timeout_s)
         out: list[Any] = []
-        for _ in range(2000):
-            try:
-                data = self.conn.recv() if self._is_udp else self.conn.recv(4096)
-            except (OSError, ValueError):
-                break
-            if not data:
-                break
-            self.counters["rx_bytes"] += len(data)
-            if self._fast and data[0] == 0xFD:
+        counters = self.counters
+        udp = self._is_udp
+        for data in read_datagrams(self.conn, udp, 2000):
+            counters["rx_bytes"] += len(data)
+            if self._fast and data[0] == MAGIC_V2:
                 m = decode_odometry(data)  # the state message, every tick: skip pymavlink
                 if m is not None:
-                    self.counters["rx_msgs"] += 1
+                    counters["rx_msgs"] += 1
                     if self._tlog is not None:
                         self._tlog.write(_stamp() + data)
                     out.append(m)
                     if until_state:
                         break
                     continue
-            try:
-                msgs = self.mav.parse_buffer(data)
-            except Exception:  # pymavlink raises on some malformed input
-                self.counters["rx_bad"] += 1
-                if self._is_udp:
-                    reset_parser(self.mav)
-                continue
-            if self._is_udp and self.mav.buf_len() > 0:
-                # A datagram holds whole frames: a partial one left over (truncated, or a
-                # length byte that lies) must not swallow the next datagram.
-                self.counters["rx_bad"] += 1
-                reset_parser(self.mav)
-            for m in msgs or ():
+            msgs, dropped = parse_datagram(self.mav, data, udp)
+            if dropped:
+                counters["rx_bad"] += dropped
+            for m in msgs:
                 if m.get_type() == "BAD_DATA":
-                    self.counters["rx_bad"] += 1
+                    counters["rx_bad"] += 1
                     continue
-                self.counters["rx_msgs"] += 1
+                counters["rx_msgs"] += 1
                 if self._tlog is not None:
                     self._tlog.write(_stamp() + m.get_msgbuf())
                 out.append(m)
@@ -256,4 +330,5 @@ def guard_stream_timestamps(mav: Any) -> None:
 
 
 __all__ = ["BUSY_POLL_S", "Link", "LinkError", "default_busy_poll_s", "guard_stream_timestamps",
-           "mavlink", "reset_parser"]
+           "is_loopback", "mavlink", "open_connection", "parse_datagram", "read_datagrams",
+           "reset_parser", "setup_signing", "wait_readable"]

@@ -1,17 +1,30 @@
 """Fast codecs for the two messages of every tick, byte for byte what pymavlink does.
 
-* The state message (ODOMETRY) arrives every tick; pymavlink's generic decoder costs
-  ~40 us for it. :func:`decode_odometry` takes the common case (one unsigned MAVLink 2
-  ODOMETRY frame per datagram, good CRC) in ~6 us; anything else goes through pymavlink.
-* The setpoint (SET_ATTITUDE_TARGET) leaves every tick; :func:`encode_attitude_target`
-  packs the unsigned MAVLink 2 frame pymavlink would, without its per-message objects.
-  With signing the app uses pymavlink's path.
+Both ends of the lockstep exchange use this one module: the state (ODOMETRY) goes from
+the autopilot to the app, the setpoint (SET_ATTITUDE_TARGET) back.
+
+* :func:`decode_odometry` (app) takes the common case (one unsigned MAVLink 2 ODOMETRY
+  frame per datagram, good CRC) in ~6 us where pymavlink's generic decoder costs ~40 us;
+  anything else goes through pymavlink.
+* :func:`encode_attitude_target` (app) packs the unsigned MAVLink 2 frame pymavlink
+  would, without its per-message objects.
+* :func:`encode_odometry` (SITL) packs the ODOMETRY frame the SITL sends.
+* :func:`decode_attitude_target` (SITL) takes one unsigned SET_ATTITUDE_TARGET frame per
+  datagram, as :func:`decode_odometry` does ODOMETRY.
+
+The encoders share :func:`pack_frame`, the decoders :func:`fields_decoder` (header,
+length and CRC checks as pymavlink's parser makes them). With signing both ends use
+pymavlink's path; without ``fastcrc`` (which pymavlink depends on) the fast paths are off
+(:data:`FAST_CODECS`).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import struct
+from collections.abc import Callable
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -22,18 +35,32 @@ try:  # pymavlink depends on fastcrc; without it the fast path is off
 except ImportError:  # pragma: no cover
     _crc16 = None
 
-_ODO = mavlink.MAVLink_odometry_message
-_ODO_UNPACK = _ODO.unpacker.unpack
-_ODO_SIZE = _ODO.unpacker.size
-_ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
-FAST_ODOMETRY = _crc16 is not None
-FAST_ENCODE = _crc16 is not None
+FAST_CODECS = _crc16 is not None  # every codec below needs the CRC
+FAST_ODOMETRY = FAST_CODECS
+FAST_ENCODE = FAST_CODECS
 
-_SAT = mavlink.MAVLink_set_attitude_target_message
-_SAT_PACK = _SAT.unpacker.pack
-_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
+MAGIC_V2 = 0xFD  # MAVLink 2 start byte
+HEADER_LEN = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 bytes)
+FRAME_OVERHEAD = HEADER_LEN + 2  # header and CRC of an unsigned frame
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
+
+_ODO = mavlink.MAVLink_odometry_message
+ODOMETRY_ID: int = _ODO.id
+_ODO_PACK = _ODO.unpacker.pack
+_ODO_CRC_EXTRA = bytes([_ODO.crc_extra])
+_NAN42 = (math.nan,) * 42  # ODOMETRY's pose and velocity covariances: unknown
+# The ODOMETRY the SITL sends: pose in LOCAL_NED, velocity and rates in BODY_FRD, a NAIVE
+# estimator at quality 100 (:func:`encode_odometry`, and pymavlink's path alike).
+ODOMETRY_FRAME: int = mavlink.MAV_FRAME_LOCAL_NED
+ODOMETRY_CHILD_FRAME: int = mavlink.MAV_FRAME_BODY_FRD
+ODOMETRY_ESTIMATOR: int = mavlink.MAV_ESTIMATOR_TYPE_NAIVE
+ODOMETRY_QUALITY = 100
+
+_SAT = mavlink.MAVLink_set_attitude_target_message
+SET_ATTITUDE_TARGET_ID: int = _SAT.id
+_SAT_PACK = _SAT.unpacker.pack
+_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])
 
 
 class FastOdometry:
@@ -59,21 +86,47 @@ class FastOdometry:
         return self._buf
 
 
-def decode_odometry(data: bytes) -> FastOdometry | None:
-    """One datagram holding exactly one unsigned MAVLink 2 ODOMETRY with a good CRC, or None.
+def fields_decoder(msg_class: Any) -> Callable[[bytes], tuple[Any, ...] | None]:
+    """A decoder of one message type: ``data`` -> its unpacked payload fields if ``data``
+    is exactly one unsigned MAVLink 2 frame of that message with a good CRC, else None.
 
-    Same rules as pymavlink's parser: a payload trimmed of trailing zeros is padded back.
+    Same rules as pymavlink's parser: a payload trimmed of trailing zeros is padded back,
+    bytes beyond the message's size are ignored. The message's constants are bound in the
+    closure, so a decode costs one call more than code written out for the message.
     """
-    n = len(data)
-    if (n < 12 or data[0] != 0xFD or n != data[1] + 12 or data[2] != 0 or data[7] != 0x4B
-            or data[8] != 0x01 or data[9] != 0x00):
+    msg_id = msg_class.id
+    id0, id1, id2 = msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16
+    crc_extra = bytes([msg_class.crc_extra])
+    size = msg_class.unpacker.size
+    unpack = msg_class.unpacker.unpack
+    magic, header, overhead = MAGIC_V2, HEADER_LEN, FRAME_OVERHEAD
+    crc16 = _crc16
+
+    def fields(data: bytes) -> tuple[Any, ...] | None:
+        n = len(data)
+        if (n < overhead or data[0] != magic or n != data[1] + overhead or data[2] != 0
+                or data[7] != id0 or data[8] != id1 or data[9] != id2):
+            return None
+        if crc16(data[1:-2] + crc_extra, 0xFFFF) != data[-2] | (data[-1] << 8):
+            return None
+        payload = data[header:-2]
+        if len(payload) < size:
+            payload += bytes(size - len(payload))
+        return unpack(payload[:size])  # type: ignore[no-any-return]
+
+    return fields
+
+
+_odometry_fields = fields_decoder(_ODO)
+_attitude_target_fields = fields_decoder(_SAT)
+
+
+def decode_odometry(data: bytes) -> FastOdometry | None:
+    """One datagram holding exactly one unsigned MAVLink 2 ODOMETRY with a good CRC, or None
+    (the rules of :func:`fields_decoder`)."""
+    f = _odometry_fields(data)
+    if f is None:
         return None
-    if _crc16(data[1:-2] + _ODO_CRC_EXTRA, 0xFFFF) != data[-2] | (data[-1] << 8):
-        return None
-    payload = data[10:-2]
-    if len(payload) < _ODO_SIZE:
-        payload += bytes(_ODO_SIZE - len(payload))
-    f = _ODO_UNPACK(payload[:_ODO_SIZE])
     m = FastOdometry()
     m.time_usec, m.x, m.y, m.z = f[0], f[1], f[2], f[3]
     m.q = (f[4], f[5], f[6], f[7])
@@ -91,7 +144,7 @@ def pack_frame(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
     plen = len(payload)
     while plen > 1 and payload[plen - 1] == 0:
         plen -= 1
-    frame = _HEADER.pack(253, plen, 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
+    frame = _HEADER.pack(MAGIC_V2, plen, 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
                          msg_id >> 16) + payload[:plen]
     return frame + _CRC.pack(_crc16(frame[1:] + crc_extra, 0xFFFF))
 
@@ -104,4 +157,31 @@ def encode_attitude_target(seq: int, sysid: int, compid: int, time_boot_ms: int,
     fields, with sequence number ``seq`` (the caller advances it)."""
     payload = _SAT_PACK(time_boot_ms, q[0], q[1], q[2], q[3], roll_rate, pitch_rate, yaw_rate,
                         thrust, target_system, target_component, type_mask)
-    return pack_frame(seq, sysid, compid, 82, _SAT_CRC_EXTRA, payload)
+    return pack_frame(seq, sysid, compid, SET_ATTITUDE_TARGET_ID, _SAT_CRC_EXTRA, payload)
+
+
+def decode_attitude_target(data: bytes) -> tuple[Any, ...] | None:
+    """One datagram holding exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET with a
+    good CRC -> ``(time_boot_ms, q, (roll, pitch, yaw rate), thrust, target_system,
+    target_component, type_mask)``; anything else -> None (then pymavlink parses it).
+
+    The same checks and payload rules as pymavlink's parser (:func:`fields_decoder`),
+    without its generic per-message machinery.
+    """
+    f = _attitude_target_fields(data)
+    if f is None:
+        return None
+    (tb, q0, q1, q2, q3, roll, pitch, yaw, thrust, ts, tc, mask) = f
+    return tb, (q0, q1, q2, q3), (roll, pitch, yaw), thrust, ts, tc, mask
+
+
+def encode_odometry(seq: int, sysid: int, compid: int, t_us: int, pos: Any, q: Any,
+                    vel_body: Any, omega: Any) -> bytes:
+    """The ODOMETRY frame the SITL sends (LOCAL_NED / BODY_FRD, covariances unknown,
+    NAIVE estimator, quality 100), packed exactly as pymavlink packs it, with sequence
+    number ``seq`` (the caller advances it)."""
+    payload = _ODO_PACK(t_us, pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], vel_body[0],
+                        vel_body[1], vel_body[2], omega[0], omega[1], omega[2], *_NAN42,
+                        ODOMETRY_FRAME, ODOMETRY_CHILD_FRAME, 0, ODOMETRY_ESTIMATOR,
+                        ODOMETRY_QUALITY)
+    return pack_frame(seq, sysid, compid, ODOMETRY_ID, _ODO_CRC_EXTRA, payload)
