@@ -451,6 +451,18 @@ def test_preflight_refuses_an_armed_vehicle(tmp_path: Path, ok_report: Any) -> N
     f.ap.armed = True
     st = f.run(max_s=10)
     assert st.exit_code == 2 and "already armed" in st.exit_reason
+    assert f.actions == []  # not even its stream rates are touched
+
+
+@pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
+def test_a_vehicle_in_offboard_is_not_touched(tmp_path: Path, ok_report: Any,
+                                              dialect: str) -> None:
+    """A second app on the port of a flying vehicle: refused before any command."""
+    f = Flight(make_mission(tmp_path), ok_report, dialect=dialect)
+    f.ap.custom_mode = (px4_custom_mode(6) if dialect == "px4" else 20)  # OFFBOARD / NOGPS
+    st = f.run(max_s=10)
+    assert st.exit_code == 2 and "already in" in st.exit_reason, st.exit_reason
+    assert f.actions == []
 
 
 # --------------------------------------------------------------------------- configure

@@ -519,6 +519,12 @@ class MissionFSM:
                            f"mean something else there)")
             self._terminate()
             return
+        busy = self._busy_vehicle(hb_d or (want if want != "auto" else None))
+        if busy:
+            self._fail(Outcome.PREFLIGHT_REFUSED, f"preflight refused: {busy}; this app only "
+                       f"takes off from a disarmed vehicle on the ground, and touches nothing "
+                       f"(not even its stream rates) of one that is flying")
+            return
         if o.autopilot_version is not None:
             self.autopilot_version = o.autopilot_version
         st, why = self._exchange(RequestMessage(MSG_AUTOPILOT_VERSION), "AUTOPILOT_VERSION",
@@ -564,6 +570,17 @@ class MissionFSM:
             self._queue.pop(0)
             self._ex = None
         self._enter(Phase.WAIT_STATE)
+
+    def _busy_vehicle(self, dialect: str | None) -> str:
+        """Why the vehicle is someone else's flight (armed, or in the offboard mode), or ''."""
+        hb = self._obs.heartbeat
+        if hb is None:
+            return ""
+        if hb.armed:
+            return "the vehicle is already armed"
+        if dialect is not None and is_offboard(dialect, hb.custom_mode):
+            return f"the vehicle is already in {mode_name(dialect, hb.custom_mode)}"
+        return ""
 
     def _on_wait_state(self) -> None:
         o = self._obs
