@@ -188,6 +188,7 @@ class Flight:
         self.steps: list[Step] = []
         self.actions: list[tuple[float, Any]] = []
         self.land_after_s = 0.3  # in the land mode, touch down and disarm after this
+        self.state_rate_hz: float | None = None  # what the runner's measurement would say
 
         self._land_t: float | None = None
 
@@ -208,7 +209,7 @@ class Flight:
             param_values=dict(ap.param_out), state_time_s=self.state_t,
             state_rx_s=self.state_rx, pos_ned_m=(0.0, 0.0, 0.0) if self.state_t else None,
             yaw_rad=0.0, landed_state=ap.landed_state, interrupt_requested=self.interrupt,
-            safety_violation=self.violation,
+            safety_violation=self.violation, state_rate_hz=self.state_rate_hz,
         )
         ap.acks, ap.param_out = [], {}
         step = self.fsm.step(obs)
@@ -417,6 +418,22 @@ def test_dialect_mismatch_is_refused_before_any_command(tmp_path: Path, ok_repor
     assert st.exit_code == 2 and st.outcome is Outcome.UNSUPPORTED_AUTOPILOT
     assert said in st.exit_reason and actual in st.exit_reason and "mismatch" in st.exit_reason
     assert f.actions == []
+
+
+def test_a_rate_the_autopilot_does_not_grant_is_checked_again(tmp_path: Path,
+                                                              ok_report: Any) -> None:
+    """PX4 granted ODOMETRY at ~121 Hz when asked 250 Hz: the sampling rule is run again at
+    the granted rate: a refusal where delta is too small for it, else a warning."""
+    f = Flight(make_mission(tmp_path, {"controller": {"delta": 0.05}}), ok_report)
+    f.state_rate_hz = 121.0
+    st = f.run(max_s=10)
+    assert st.exit_code == 2 and "121 Hz, not the 250 Hz asked" in st.exit_reason
+    assert "sampling limit" in st.exit_reason and not f.sent(SendSetMode)
+    ok = Flight(make_mission(tmp_path, {"controller": {"delta": 0.3}}), ok_report)
+    ok.state_rate_hz = 121.0
+    st = ok.run()
+    assert st.exit_code == 0, st.exit_reason
+    assert any("121 Hz, not the 250 Hz" in e for s in ok.steps for e in s.events)
 
 
 def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> None:

@@ -42,6 +42,7 @@ from sitl_helpers import DEMO_PLANT, SitlProcess, free_udp_ports
 
 from offboard.config import ConfigError, load_mission
 from offboard.link.connection import Link
+from offboard.link.keyfile import read_signing_key
 from offboard.log import read_csv
 from offboard.runtime.runner import Runner, RunOptions
 from offboard_lab import cli
@@ -91,14 +92,14 @@ def loopback_socket() -> socket.socket:
 
 # ---------------------------------------------------------------------------- key files, CLI
 def test_key_file_formats(tmp_path: Path) -> None:
-    assert cli._read_key(str(write_key(tmp_path / "raw.key"))) == KEY
-    assert cli._read_key(str(write_key(tmp_path / "hex.key", hex_text=True))) == KEY
+    assert read_signing_key(str(write_key(tmp_path / "raw.key"))) == KEY
+    assert read_signing_key(str(write_key(tmp_path / "hex.key", hex_text=True))) == KEY
     for bad in (b"", KEY[:31], KEY + b"\x00", b"zz" * 32):
         (tmp_path / "bad.key").write_bytes(bad)
         with pytest.raises(ConfigError):
-            cli._read_key(str(tmp_path / "bad.key"))
+            read_signing_key(str(tmp_path / "bad.key"))
     with pytest.raises(ConfigError):
-        cli._read_key(str(tmp_path / "missing.key"))
+        read_signing_key(str(tmp_path / "missing.key"))
 
 
 def test_cli_hands_the_key_to_both_ends(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -300,7 +301,7 @@ def fly(tmp_path: Path, attack: Callable[[int, int], Attack], *, signed: bool,
                     send(len(done), st)
                     done.append(st.t_s)
 
-        key = cli._read_key(str(write_key(tmp_path / "app.key", hex_text=True))) if signed \
+        key = read_signing_key(str(write_key(tmp_path / "app.key", hex_text=True))) if signed \
             else None
         code = AttackedRunner(mission, RunOptions(
             url=f"udpin:127.0.0.1:{app_port}", out_dir=str(tmp_path), lockstep=True,

@@ -135,7 +135,7 @@ from offboard.mission.actions import (
     land_mode,
     offboard_mode,
 )
-from offboard.mission.observe import AutopilotVersion, Observation
+from offboard.mission.observe import RATE_WINDOW, AutopilotVersion, Observation
 from offboard.mission.plan import ReferencePlan, build_reference_plan
 from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
 from offboard.preflight import check, sampling_refusal
@@ -241,6 +241,9 @@ class MissionFSM:
         self._k = 0  # step index
         self._ex: _Exchange | None = None
         self._stage = ""
+        self._states_seen = 0  # in WAIT_STATE: the granted rate is measured over these
+        self.granted_rate_hz: float | None = None  # the state stream's rate, as measured
+        self._last_state_t: float | None = None
         self._queue: list[tuple[int, float]] = []
         self._guid_old: int | None = None  # GUID_OPTIONS to restore
         self._guid_new = 0
@@ -584,9 +587,17 @@ class MissionFSM:
 
     def _on_wait_state(self) -> None:
         o = self._obs
-        # wait for the stream's rate too (RATE_WINDOW states), at most RATE_WAIT_S
-        if self._fresh() and o.pos_ned_m is not None and (
-                o.state_rate_hz is not None or self._now - self._since > RATE_WAIT_S):
+        if o.state_time_s is not None and o.state_time_s != self._last_state_t:
+            self._last_state_t = o.state_time_s
+            self._states_seen += 1
+        # wait for the stream's rate too: RATE_WINDOW intervals, all after the stream requests
+        # took effect (the measurement ignores what came before), at most RATE_WAIT_S
+        rate_known = o.state_rate_hz is not None and self._states_seen > RATE_WINDOW
+        waited = self._now - self._since
+        if self._fresh() and o.pos_ned_m is not None and (rate_known or waited > RATE_WAIT_S):
+            # too few states for the median within RATE_WAIT_S: their count says the rate
+            few = o.state_rate_hz is None and self._states_seen <= RATE_WINDOW
+            self.granted_rate_hz = (self._states_seen / waited if few else o.state_rate_hz)
             self._enter(Phase.PREFLIGHT)
             return
         if self._now - self._since > self.opts.wait_state_timeout_s:
@@ -609,7 +620,7 @@ class MissionFSM:
         if why:
             self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: " + why)
             return
-        granted = o.state_rate_hz
+        granted = self.granted_rate_hz
         if granted is not None and granted < GRANTED_RATE_TOL * self.mission.rate_hz:
             why = sampling_refusal(self.mission.controller, granted)
             if why:

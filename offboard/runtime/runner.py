@@ -475,7 +475,7 @@ class Runner:
             "states_rejected": self.gate.rejected,
             "state_pairs_skewed": self.pairer.skewed,
             "state_rate_requested_hz": m.rate_hz,
-            "state_rate_hz": self.obs.state_rate_hz,
+            "state_rate_hz": self.machine.granted_rate_hz,
             "tokens_sent": st.tokens_sent,
             "thrust_clips": st.thrust_clips,
             "torque_clips": st.torque_clips,
