@@ -228,11 +228,12 @@ class BacksteppingController:
         self.yaw_hold_rad = None
 
     def step(
-        self, state: VehicleState, ref: Reference, dt_s: float
+        self, state: VehicleState, ref: Reference, dt_s: float, adapt: bool = True
     ) -> tuple[TorqueCommand | RateCommand, ControllerStatus]:
-        """One controller tick: command from the current estimates, then Euler update."""
+        """One controller tick: command from the current estimates, then Euler update
+        (skipped with ``adapt`` False: the estimates frozen, e.g. on the ground)."""
         cmd, est_dot, status = self.evaluate(state, ref, self.est)
-        if self.params.adaptive:
+        if adapt and self.params.adaptive:
             e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = self.est
             f0, f1, f2, f3, f4, f5, f6, f7, f8, f9 = est_dot
             self.est = (e0 + dt_s * f0, e1 + dt_s * f1, e2 + dt_s * f2, e3 + dt_s * f3,

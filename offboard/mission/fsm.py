@@ -140,6 +140,8 @@ from offboard.mission.plan import ReferencePlan, build_reference_plan
 from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
 from offboard.preflight import check, sampling_refusal
 
+LIFTOFF_HEIGHT_M = 0.05  # this far above the start: lifted off (without EXTENDED_SYS_STATE)
+REANCHOR_LEAD_M = 0.3  # the reference this far up at lift-off: the takeoff starts again there
 RATE_WAIT_S = 2.0  # WAIT_STATE waits this long at most for the stream's measured rate
 GRANTED_RATE_TOL = 0.9  # a stream below this share of the asked rate is a shortfall
 
@@ -241,6 +243,7 @@ class MissionFSM:
         self._k = 0  # step index
         self._ex: _Exchange | None = None
         self._stage = ""
+        self._lifted = False  # lift-off seen (see _check_liftoff)
         self._states_seen = 0  # in WAIT_STATE: the granted rate is measured over these
         self.granted_rate_hz: float | None = None  # the state stream's rate, as measured
         self._last_state_t: float | None = None
@@ -326,7 +329,7 @@ class MissionFSM:
             return final
         return Step(phase=self.phase, actions=tuple(self._actions),
                     stream_setpoints=self._stream, reference_phase=self._ref_phase(),
-                    plan=self.plan, events=tuple(self._events))
+                    plan=self.plan, on_ground=self._on_ground(), events=tuple(self._events))
 
     # ---------------------------------------------------------------- helpers
 
@@ -772,9 +775,46 @@ class MissionFSM:
         if target is not self.phase:
             self._enter(target)
 
+    def _on_ground(self) -> bool:
+        """Armed on the ground: before lift-off, and after touchdown (landed_state
+        ON_GROUND while descending). The runner then freezes the estimates and sends zero
+        body rates: an autopilot that integrates rate inputs into an attitude target even
+        on the ground (ArduCopter) would otherwise tip the vehicle at lift-off, and the
+        adaptation would wind up against the ground (or a spool-up with no thrust)."""
+        if not self._stream or self.phase in (Phase.PRIME, Phase.SET_MODE, Phase.ARM):
+            return self._stream
+        if not self._lifted:
+            return True
+        return (self.phase in (Phase.DESCEND, Phase.TOUCHDOWN)
+                and self._obs.landed_state == MAV_LANDED_STATE_ON_GROUND)
+
+    def _check_liftoff(self) -> None:
+        """Lift-off: the autopilot says IN_AIR, or the vehicle is LIFTOFF_HEIGHT_M above its
+        start. Late (the reference already REANCHOR_LEAD_M ahead: a spool-up, a heavy
+        vehicle), the takeoff is re-anchored at the state of lift-off."""
+        o, plan = self._obs, self.plan
+        if self._lifted or plan is None or o.pos_ned_m is None or o.state_time_s is None:
+            return
+        height = plan.ground_ned_m[2] - o.pos_ned_m[2]
+        if not (o.landed_state == MAV_LANDED_STATE_IN_AIR or height > LIFTOFF_HEIGHT_M):
+            return
+        self._lifted = True
+        t = o.state_time_s
+        lead = o.pos_ned_m[2] - plan.update(t).pos_ned_m[2]  # how far the reference is up
+        if lead > REANCHOR_LEAD_M and plan.phase_at(t) == "takeoff":
+            self.plan = build_reference_plan(self.mission, plan.ground_ned_m, t,
+                                             start_yaw_rad=plan.start.yaw_rad,
+                                             start_ned_m=o.pos_ned_m, hold_s=0.0)
+            self._events.append(f"lift-off at {t:.3f} s, {lead:.2f} m behind the reference: "
+                                f"takeoff re-anchored at the state of lift-off (track "
+                                f"{self.plan.t_track_s:.3f} s)")
+        else:
+            self._events.append(f"lift-off at {t:.3f} s ({height:.2f} m above the start)")
+
     def _on_takeoff(self) -> None:
         self._stream = True
         if self._flight_checks():
+            self._check_liftoff()
             self._follow_plan()
 
     _on_track = _on_takeoff

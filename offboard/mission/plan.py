@@ -93,7 +93,9 @@ class ReferencePlan:
 
 def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = math.inf, *,
                          start_yaw_rad: float | None = None,
-                         ground_offset_m: float = GROUND_OFFSET_M) -> ReferencePlan:
+                         ground_offset_m: float = GROUND_OFFSET_M,
+                         start_ned_m: Vec3 | None = None,
+                         hold_s: float | None = None) -> ReferencePlan:
     """The whole reference of a flight from where the vehicle stands.
 
     Rest at the start point (``start_pos_ned_m`` moved ``ground_offset_m`` down) for
@@ -105,19 +107,23 @@ def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = 
     just below the ground). C4 everywhere. ``start_yaw_rad`` defaults to the
     trajectory's yaw at t = 0. ``t0_s = inf`` leaves the plan unscheduled (the start
     rest state at every time); schedule it with :meth:`ReferencePlan.at`.
+    ``start_ned_m`` and ``hold_s`` override where the takeoff transition starts and the
+    hold before it (a takeoff re-anchored at a late lift-off starts from the state there).
     """
     traj = from_config(mission.trajectory)
     gx, gy, gz = (float(c) for c in start_pos_ned_m)
     r0 = traj.update(0.0)
     yaw0 = r0.yaw_rad if start_yaw_rad is None else float(start_yaw_rad)
-    start = _rest((gx, gy, gz + ground_offset_m), yaw0)
+    start = _rest(start_ned_m if start_ned_m is not None else (gx, gy, gz + ground_offset_m),
+                  yaw0)
     r1 = traj.update(mission.duration_s)
     if mission.landing.autopilot_land:
         end_p = (gx, gy, gz - mission.landing.descend_to_m)
     else:
         end_p = (gx, gy, gz + ground_offset_m)
     end = _rest(end_p, r1.yaw_rad)
-    hold, up, down = mission.takeoff.hold_s, mission.takeoff.duration_s, mission.landing.duration_s
+    hold = mission.takeoff.hold_s if hold_s is None else hold_s
+    up, down = mission.takeoff.duration_s, mission.landing.duration_s
     segs: list[tuple[float, object]] = []
     if hold > 0.0:
         segs.append((0.0, Hover(start.pos_ned_m, yaw0)))

@@ -75,6 +75,7 @@ class Step:
     stream_setpoints: bool = False
     reference_phase: str | None = None  # 'hold_start' | 'takeoff' | 'track' | 'descend'
     plan: ReferencePlan | None = None
+    on_ground: bool = False  # armed on the ground: estimates frozen, body rates zero
     done: bool = False
     exit_code: int | None = None
     exit_reason: str = ""

@@ -310,12 +310,15 @@ class Runner:
         self.plan = step.plan
         ref = step.plan.update(st.t_s)
         h = self.horizon_s = self._horizon() if self._airborne(phase) else 0.0
+        adapt = not step.on_ground
         if self.predictor is not None and h > 0.0:
             # evaluate the law at the state the setpoint will meet, one round trip on
             sp = self.predictor.predict(st, h, *self._model_estimates())
-            cmd, status = self.ctrl.step(sp, step.plan.update(sp.t_s), dt)
+            cmd, status = self.ctrl.step(sp, step.plan.update(sp.t_s), dt, adapt)
         else:
-            cmd, status = self.ctrl.step(st, ref, dt)
+            cmd, status = self.ctrl.step(st, ref, dt, adapt)
+        if not adapt and isinstance(cmd, RateCommand):  # on the ground: no body rates
+            cmd = RateCommand(cmd.thrust_n, (0.0, 0.0, 0.0))
         if not _finite_cmd(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
             self._trip(f"non-finite command {tuple(cmd)} or estimate {self.ctrl.est}")
             cmd = zero
