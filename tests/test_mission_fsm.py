@@ -188,6 +188,8 @@ class Flight:
         self.steps: list[Step] = []
         self.actions: list[tuple[float, Any]] = []
         self.land_after_s = 0.3  # in the land mode, touch down and disarm after this
+        self.air_after_s: float | None = None  # None: IN_AIR at arming (as the fake does)
+        self._armed_t: float | None = None
         self.state_rate_hz: float | None = None  # what the runner's measurement would say
 
         self._land_t: float | None = None
@@ -199,6 +201,9 @@ class Flight:
             self.hb_rx = self.now
         if self.state:
             self.state_rx, self.state_t = self.now, self.now + VEHICLE_CLOCK_OFFSET_S
+        if self.air_after_s is not None and ap.armed:  # a spool-up: IN_AIR only later
+            self._armed_t = self._armed_t if self._armed_t is not None else self.now
+            ap.landed_state = 2 if self.now - self._armed_t >= self.air_after_s else 1
         if ap.in_land() and ap.armed and ap.auto_disarm_on_land:
             self._land_t = self._land_t if self._land_t is not None else self.now
             if self.now - self._land_t >= self.land_after_s:
@@ -434,6 +439,36 @@ def test_a_rate_the_autopilot_does_not_grant_is_checked_again(tmp_path: Path,
     st = ok.run()
     assert st.exit_code == 0, st.exit_reason
     assert any("121 Hz, not the 250 Hz" in e for s in ok.steps for e in s.events)
+
+
+def test_on_the_ground_until_lift_off(tmp_path: Path, ok_report: Any) -> None:
+    """Armed on the ground the runner is told to freeze the estimates and send no body
+    rates; lift-off (IN_AIR) ends it. A normal lift-off keeps the plan."""
+    f = Flight(make_mission(tmp_path, SHORT), ok_report)
+    f.air_after_s = 0.2
+    st = f.until_phase(Phase.TAKEOFF)
+    assert st.on_ground
+    plan0 = f.fsm.plan
+    st = f.run(lambda s: not s.on_ground, max_s=5)
+    assert not st.on_ground and f.fsm.plan is plan0
+    assert any("lift-off at" in e for s in f.steps for e in s.events)
+    st = f.run()
+    assert st.exit_code == 0, st.exit_reason
+
+
+def test_a_late_lift_off_re_anchors_the_takeoff(tmp_path: Path, ok_report: Any) -> None:
+    """A spool-up (IN_AIR 1.2 s after arming while the 1 s takeoff ran on): the takeoff
+    starts again from the state of lift-off, so tracking begins later."""
+    m = make_mission(tmp_path, {**SHORT, "trajectory": {"type": "hover",
+                                                        "pos_ned_m": [0.0, 0.0, -1.5]}})
+    f = Flight(m, ok_report)
+    f.air_after_s = 1.2
+    f.until_phase(Phase.TAKEOFF)
+    track0 = f.fsm.plan.t_track_s
+    f.run(lambda s: not s.on_ground, max_s=5)
+    assert any("re-anchored" in e for s in f.steps for e in s.events)
+    assert f.fsm.plan.t_track_s > track0 + 1.0
+    assert f.run().exit_code == 0
 
 
 def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> None:
