@@ -459,8 +459,11 @@ def test_on_the_ground_until_lift_off(tmp_path: Path, ok_report: Any) -> None:
 def test_a_late_lift_off_re_anchors_the_takeoff(tmp_path: Path, ok_report: Any) -> None:
     """A spool-up (IN_AIR 1.2 s after arming while the 1 s takeoff ran on): the takeoff
     starts again from the state of lift-off, so tracking begins later."""
-    m = make_mission(tmp_path, {**SHORT, "trajectory": {"type": "hover",
-                                                        "pos_ned_m": [0.0, 0.0, -1.5]}})
+    f0 = mission_file(tmp_path, SHORT)
+    d = yaml.safe_load(f0.read_text())
+    d["trajectory"] = {"type": "hover", "pos_ned_m": [0.0, 0.0, -1.5]}
+    f0.write_text(yaml.safe_dump(d))
+    m = load_mission(f0)
     f = Flight(m, ok_report)
     f.air_after_s = 1.2
     f.until_phase(Phase.TAKEOFF)
