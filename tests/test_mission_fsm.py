@@ -470,7 +470,7 @@ def test_a_late_lift_off_re_anchors_the_takeoff(tmp_path: Path, ok_report: Any) 
     track0 = f.fsm.plan.t_track_s
     f.run(lambda s: not s.on_ground, max_s=5)
     assert any("re-anchored" in e for s in f.steps for e in s.events)
-    assert f.fsm.plan.t_track_s > track0 + 1.0
+    assert f.fsm.plan.t_track_s > track0 + 0.5  # lift-off 0.7 s into the 1 s takeoff
     assert f.run().exit_code == 0
 
 
