@@ -510,14 +510,20 @@ def test_preflight_refuses_an_armed_vehicle(tmp_path: Path, ok_report: Any) -> N
 
 
 @pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
-def test_a_vehicle_in_offboard_is_not_touched(tmp_path: Path, ok_report: Any,
-                                              dialect: str) -> None:
-    """A second app on the port of a flying vehicle: refused before any command."""
+def test_a_vehicle_flying_offboard_is_not_touched(tmp_path: Path, ok_report: Any,
+                                                  dialect: str) -> None:
+    """A second app on the port of a flying vehicle: refused before any command. Disarmed
+    in the offboard mode (real PX4 stays in OFFBOARD after a landing) is only noted."""
     f = Flight(make_mission(tmp_path), ok_report, dialect=dialect)
     f.ap.custom_mode = (px4_custom_mode(6) if dialect == "px4" else 20)  # OFFBOARD / NOGPS
+    f.ap.armed = True
     st = f.run(max_s=10)
-    assert st.exit_code == 2 and "already in" in st.exit_reason, st.exit_reason
+    assert st.exit_code == 2 and "already armed in" in st.exit_reason, st.exit_reason
     assert f.actions == []
+    g = Flight(make_mission(tmp_path), ok_report, dialect=dialect)
+    g.ap.custom_mode = f.ap.custom_mode
+    g.run(lambda s: s.phase is Phase.REQUEST_STREAMS, max_s=10)
+    assert any("disarmed in" in e for s in g.steps for e in s.events)
 
 
 # --------------------------------------------------------------------------- configure

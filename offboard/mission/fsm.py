@@ -108,6 +108,7 @@ from offboard.link.protocol import (
     MAV_LANDED_STATE_LANDING,
     MAV_LANDED_STATE_ON_GROUND,
     MAV_LANDED_STATE_TAKEOFF,
+    MAV_LANDED_STATE_UNDEFINED,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
     MAV_RESULT_TEMPORARILY_REJECTED,
@@ -578,14 +579,17 @@ class MissionFSM:
         self._enter(Phase.WAIT_STATE)
 
     def _busy_vehicle(self, dialect: str | None) -> str:
-        """Why the vehicle is someone else's flight (armed, or in the offboard mode), or ''."""
+        """Why the vehicle is someone else's flight (armed), or ''."""
         hb = self._obs.heartbeat
         if hb is None:
             return ""
         if hb.armed:
-            return "the vehicle is already armed"
+            mode = f" in {mode_name(dialect, hb.custom_mode)}" if dialect is not None else ""
+            return f"the vehicle is already armed{mode}"
         if dialect is not None and is_offboard(dialect, hb.custom_mode):
-            return f"the vehicle is already in {mode_name(dialect, hb.custom_mode)}"
+            # disarmed in the offboard mode: PX4 stays there after a landing; say so, go on
+            self._events.append(f"note: the vehicle is disarmed in "
+                                f"{mode_name(dialect, hb.custom_mode)}")
         return ""
 
     def _on_wait_state(self) -> None:
@@ -789,14 +793,19 @@ class MissionFSM:
                 and self._obs.landed_state == MAV_LANDED_STATE_ON_GROUND)
 
     def _check_liftoff(self) -> None:
-        """Lift-off: the autopilot says IN_AIR, or the vehicle is LIFTOFF_HEIGHT_M above its
-        start. Late (the reference already REANCHOR_LEAD_M ahead: a spool-up, a heavy
-        vehicle), the takeoff is re-anchored at the state of lift-off."""
+        """Lift-off: the autopilot says IN_AIR (EXTENDED_SYS_STATE), or, from an autopilot that
+        reports no landed state, the vehicle is LIFTOFF_HEIGHT_M above its start (a height
+        estimate on the ground wanders: PX4's read 0.11 m at arming). Late (the reference
+        already REANCHOR_LEAD_M ahead: a spool-up, a heavy vehicle), the takeoff is
+        re-anchored at the state of lift-off."""
         o, plan = self._obs, self.plan
         if self._lifted or plan is None or o.pos_ned_m is None or o.state_time_s is None:
             return
         height = plan.ground_ned_m[2] - o.pos_ned_m[2]
-        if not (o.landed_state == MAV_LANDED_STATE_IN_AIR or height > LIFTOFF_HEIGHT_M):
+        if o.landed_state is not None and o.landed_state != MAV_LANDED_STATE_UNDEFINED:
+            if o.landed_state != MAV_LANDED_STATE_IN_AIR:
+                return
+        elif height <= LIFTOFF_HEIGHT_M:
             return
         self._lifted = True
         t = o.state_time_s
