@@ -245,6 +245,7 @@ class MissionFSM:
         self._ex: _Exchange | None = None
         self._stage = ""
         self._lifted = False  # lift-off seen (see _check_liftoff)
+        self._noted: set[str] = set()
         self._states_seen = 0  # in WAIT_STATE: the granted rate is measured over these
         self.granted_rate_hz: float | None = None  # the state stream's rate, as measured
         self._last_state_t: float | None = None
@@ -588,8 +589,10 @@ class MissionFSM:
             return f"the vehicle is already armed{mode}"
         if dialect is not None and is_offboard(dialect, hb.custom_mode):
             # disarmed in the offboard mode: PX4 stays there after a landing; say so, go on
-            self._events.append(f"note: the vehicle is disarmed in "
-                                f"{mode_name(dialect, hb.custom_mode)}")
+            note = f"note: the vehicle is disarmed in {mode_name(dialect, hb.custom_mode)}"
+            if note not in self._noted:
+                self._noted.add(note)
+                self._events.append(note)
         return ""
 
     def _on_wait_state(self) -> None:
