@@ -1,0 +1,169 @@
+"""The full flight against REAL autopilot SITLs built from public source (docs/real-sitl.md).
+
+Skipped unless an environment variable points at the binary:
+
+* ``OFFBOARD_PX4_SITL``: PX4's ``build/px4_sitl_default/bin/px4`` (SIH, ``sihsim_quadx``);
+* ``OFFBOARD_ARDUCOPTER_SITL``: ArduPilot's ``build/sitl/bin/arducopter``, with
+  ``OFFBOARD_ARDUCOPTER_DEFAULTS`` (default: ``../../../Tools/autotest/default_params/
+  copter.parm`` next to the binary).
+
+Each test starts the autopilot (kept outside the repository, in a temporary directory),
+flies ``offboard run`` with the bundled mission for it (offboard / GUIDED_NOGPS, arm,
+lift-off, a 1 m circle at 0.3 m/s, land, disarm) and scores the flight twice: by the app's
+summary, and independently by a second listener on the autopilot's ground-station link,
+whose LOCAL_POSITION_NED (the autopilot's own estimate) is compared with the reference the
+app flew (``flight.csv``). The bars are issue 11's: steady mean error <= 0.03 m, tilt RMS
+< 5 deg, the rate command at its clip < 1 % of the time, m_hat within 5 % of the vehicle's
+mass, disarmed at the end.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from offboard.log import read_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = ROOT / "configs" / "missions"
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+
+class Listener(threading.Thread):
+    """A second MAVLink client on the autopilot's GCS link: records its own estimate."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(daemon=True)
+        from pymavlink import mavutil
+
+        self.conn = mavutil.mavlink_connection(url, source_system=254, source_component=190)
+        self.pos: list[tuple[float, float, float, float]] = []  # (t_s, x, y, z)
+        self.armed = False
+        self.stop = False
+
+    def run(self) -> None:
+        while not self.stop:
+            m = self.conn.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True,
+                                     timeout=0.5)
+            if m is None:
+                continue
+            if m.get_type() == "LOCAL_POSITION_NED":
+                self.pos.append((m.time_boot_ms * 1e-3, m.x, m.y, m.z))
+            elif m.get_srcComponent() == 1 and m.autopilot != 8:
+                self.armed = bool(m.base_mode & 128)
+
+    def close(self) -> None:
+        self.stop = True
+        self.join(2.0)
+        self.conn.close()
+
+
+def _independent_error(out: Path, listener: Listener) -> float:
+    """Mean distance between the autopilot's own position estimate and the app's reference
+    over the last 10 s of tracking (flight.csv phase 2, vehicle clock)."""
+    cols = read_csv(out / "flight.csv")
+    track = [i for i, ph in enumerate(cols["phase"]) if ph == 2]
+    assert track, "no tracking phase in flight.csv"
+    t = [cols["t_s"][i] for i in track]
+    ref = [(cols["xd_m"][i], cols["yd_m"][i], cols["zd_m"][i]) for i in track]
+    t_end = t[-1]
+    errs = []
+    for ts, x, y, z in listener.pos:
+        if not t_end - 10.0 <= ts <= t_end:
+            continue
+        k = min(len(t) - 1, bisect.bisect_left(t, ts))
+        errs.append(math.dist((x, y, z), ref[k]))
+    assert errs, "the listener saw no LOCAL_POSITION_NED in the window"
+    return sum(errs) / len(errs)
+
+
+def _fly(mission: Path, url: str, out: Path, timeout_s: float = 300.0) -> dict[str, Any]:
+    p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "run", str(mission),
+                        "--connect", url, "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=timeout_s)
+    s = json.loads((out / "summary.json").read_text())
+    s["_code"], s["_stderr"] = p.returncode, p.stderr[-3000:]
+    return s
+
+
+def _assert_bars(s: dict[str, Any], independent_err_m: float, mass_kg: float) -> None:
+    report = {k: s.get(k) for k in ("exit_reason", "ss_mean_err_m", "tilt_rms_deg",
+                                    "rate_clip_share", "m_hat_final_kg", "state_rate_hz")}
+    report["independent_ss_mean_err_m"] = independent_err_m
+    assert s["_code"] == 0, report
+    assert s["ss_mean_err_m"] <= 0.03 and independent_err_m <= 0.03, report
+    assert s["tilt_rms_deg"] < 5.0 and s["rate_clip_share"] < 0.01, report
+    assert abs(s["m_hat_final_kg"] - mass_kg) <= 0.05 * mass_kg, report
+
+
+@pytest.fixture
+def px4(tmp_path: Path) -> Any:
+    exe = os.environ.get("OFFBOARD_PX4_SITL")
+    if not exe:
+        pytest.skip("OFFBOARD_PX4_SITL is not set (path to PX4's build/px4_sitl_default/"
+                    "bin/px4; docs/real-sitl.md builds it)")
+    rootfs = tmp_path / "rootfs"
+    shutil.copytree(Path(exe).resolve().parent.parent / "rootfs", rootfs)
+    env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim")
+    proc = subprocess.Popen([exe, "-d"], cwd=rootfs, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    time.sleep(15.0)  # estimator settles; the app itself may start any time (one clock)
+    yield proc
+    proc.terminate()
+    proc.wait(10)
+
+
+@pytest.fixture
+def arducopter(tmp_path: Path) -> Any:
+    exe = os.environ.get("OFFBOARD_ARDUCOPTER_SITL")
+    if not exe:
+        pytest.skip("OFFBOARD_ARDUCOPTER_SITL is not set (path to ArduPilot's "
+                    "build/sitl/bin/arducopter; docs/real-sitl.md builds it)")
+    defaults = os.environ.get("OFFBOARD_ARDUCOPTER_DEFAULTS") or str(
+        Path(exe).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm")
+    proc = subprocess.Popen([exe, "--model", "quad", "-I0", "--home",
+                             "-35.363261,149.165230,584,0", "--defaults", defaults,
+                             "--serial0", "tcp:0", "--serial1", "tcp:0"], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.DEVNULL)
+    time.sleep(45.0)  # its EKF needs about 40 s before LOCAL_POSITION_NED exists
+    yield proc
+    proc.terminate()
+    proc.wait(10)
+
+
+def test_px4_sih_full_flight(px4: Any, tmp_path: Path) -> None:
+    listener = Listener("udpin:127.0.0.1:14550")  # PX4 sends its GCS link there
+    listener.start()
+    try:
+        s = _fly(MISSIONS / "px4_sih.yaml", "udpin:127.0.0.1:14540", tmp_path / "out")
+        time.sleep(2.0)
+        err = _independent_error(tmp_path / "out", listener)
+        assert not listener.armed, "left armed"
+    finally:
+        listener.close()
+    _assert_bars(s, err, 1.0)
+
+
+def test_arducopter_full_flight(arducopter: Any, tmp_path: Path) -> None:
+    listener = Listener("tcp:127.0.0.1:5762")  # SERIAL1
+    listener.start()
+    try:
+        s = _fly(MISSIONS / "arducopter_sitl.yaml", "tcp:127.0.0.1:5760", tmp_path / "out")
+        time.sleep(2.0)
+        err = _independent_error(tmp_path / "out", listener)
+        assert not listener.armed, "left armed"
+    finally:
+        listener.close()
+    _assert_bars(s, err, 3.0)
