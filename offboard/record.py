@@ -25,6 +25,9 @@ CSV_COLUMNS = (
     "z3a", "z3b", "vdot_rhs",
 )
 
+Row = tuple[float, ...]
+"""One row of ``flight.csv`` (:data:`CSV_COLUMNS` order, link columns may follow)."""
+
 
 @dataclass
 class FlightRecord:
@@ -35,7 +38,7 @@ class FlightRecord:
 
 
 def make_row(st: VehicleState, ref_pos: tuple[float, float, float],
-             cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> tuple:
+             cmd: TorqueCommand | RateCommand, status: Any, m_true: float) -> Row:
     """One row of ``flight.csv``, in :data:`CSV_COLUMNS` order."""
     r = st.rot_body_to_ned
     px, py, pz = st.pos_ned_m
@@ -72,7 +75,7 @@ def add_row(rec: FlightRecord, st: VehicleState, ref_pos: tuple[float, float, fl
         c[name].append(v)
 
 
-def columns_from_rows(names: tuple[str, ...], rows: list[tuple]) -> dict[str, list[float]]:
+def columns_from_rows(names: tuple[str, ...], rows: list[Row]) -> dict[str, list[float]]:
     """Rows (tuples in ``names`` order) -> columns."""
     if not rows:
         return {n: [] for n in names}

@@ -22,7 +22,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
-from offboard.record import CSV_COLUMNS, FlightRecord
+from offboard.record import CSV_COLUMNS, FlightRecord, Row
 
 PHASE_CODES = {"hold_start": 0, "takeoff": 1, "track": 2, "descend": 3, "idle": -1}
 TRACK = PHASE_CODES["track"]
@@ -133,7 +133,7 @@ class FlightStats:
         self.latency_ms = Quantiles()
         self.horizon_ms = Quantiles()
 
-    def add(self, row: tuple, phase: int = TRACK, latency_ms: float = math.nan,
+    def add(self, row: Row, phase: int = TRACK, latency_ms: float = math.nan,
             horizon_ms: float = math.nan) -> None:
         """One logged row (:data:`~offboard.record.CSV_COLUMNS` order; ``phase`` a
         :data:`PHASE_CODES` value)."""

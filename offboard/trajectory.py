@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
+from collections.abc import Callable, Mapping
 from collections.abc import Sequence as Seq
 from fractions import Fraction
 from itertools import pairwise
-from typing import Protocol
+from typing import Any, Protocol
 
 from offboard.types import ZERO3, Reference, Vec3
 
@@ -42,10 +43,17 @@ __all__ = [
 
 
 class Trajectory(Protocol):
-    """What the controller needs from a reference trajectory."""
+    """What the controller needs from a reference trajectory.
 
-    name: str
-    duration_s: float | None
+    ``name`` and ``duration_s`` are read-only here, so plain attributes, properties
+    and frozen dataclass fields all satisfy the protocol.
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def duration_s(self) -> float | None: ...
 
     def update(self, t_s: float) -> Reference:
         """Return the flat outputs at time ``t_s`` (own clock)."""
@@ -344,10 +352,12 @@ class PolynomialC4:
         n = len(ts)
         # knot_derivs[i][axis] = (p, v, a, j, s) at knot i.
         zeros4 = (0.0, 0.0, 0.0, 0.0)
-        knot_derivs = [[(wps[i][ax], *zeros4) for ax in range(3)] for i in range(n)]
+        knot_derivs: list[list[tuple[float, ...]]] = [
+            [(wps[i][ax], *zeros4) for ax in range(3)] for i in range(n)
+        ]
         if n > 2:
             import numpy as np
-            from scipy.interpolate import make_interp_spline
+            from scipy.interpolate import make_interp_spline  # type: ignore[import-untyped, unused-ignore]
 
             bc = [(k, np.zeros(3)) for k in (1, 2, 3, 4)]
             spl = make_interp_spline(np.array(ts), np.array(wps), k=9, bc_type=(bc, bc))
@@ -356,7 +366,9 @@ class PolynomialC4:
                 for ax in range(3):
                     knot_derivs[i][ax] = (wps[i][ax], *(float(d[k][i - 1, ax]) for k in range(4)))
 
-        self._segments: list[tuple[float, float, tuple, tuple, tuple]] = []
+        # (t_start, 1/h, lo, hi) per segment, lo/hi as _eval3 takes them.
+        self._segments: list[tuple[float, float, tuple[Tables, Tables, Tables],
+                                   tuple[Tables, Tables, Tables]]] = []
         for i in range(n - 1):
             h = ts[i + 1] - ts[i]
             tabs = [_hermite9(knot_derivs[i][ax], knot_derivs[i + 1][ax], h) for ax in range(3)]
@@ -544,7 +556,7 @@ def max_gravity_minus_acc(
 
 # --------------------------------------------------------------------------- config
 
-_TYPES: dict[str, type] = {
+_TYPES: dict[str, Callable[..., Trajectory]] = {
     "lissajous": Lissajous,
     "hover": Hover,
     "circle": Circle,
@@ -553,7 +565,7 @@ _TYPES: dict[str, type] = {
 }
 
 
-def from_config(d: dict) -> Trajectory:
+def from_config(d: Mapping[str, Any]) -> Trajectory:
     """Build a trajectory from ``{"type": ..., <constructor arguments>...}``.
 
     ``type`` is one of lissajous, hover, circle, figure_eight, polynomial; the

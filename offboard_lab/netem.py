@@ -308,6 +308,7 @@ class Netem:
         while q and q[0][0] <= now:
             _, _, direction, data = heapq.heappop(q)
             c = self.dirs[direction].counters
+            peer: tuple[str, int] | None
             if direction == TO_APP:
                 sock, peer = self.app_sock, self.app_peer
             else:

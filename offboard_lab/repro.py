@@ -50,9 +50,9 @@ def run(out_dir: str | Path, lyapunov_s: float = 8.0, lyapunov_dt_s: float = 2e-
         s["plant"] = pfile
         if name.startswith("cargo"):
             edges = [0.0] + [ev.t_s for ev in plant.params.events] + [mission.duration_s + 1e-9]
-            c = rec.columns
-            s["phases"] = mass_phases(c["t_s"], c["err_m"], c["m_hat_kg"], c["m_true_kg"],
-                                      edges)
+            cols = rec.columns
+            s["phases"] = mass_phases(cols["t_s"], cols["err_m"], cols["m_hat_kg"],
+                                      cols["m_true_kg"], edges)
         summary[name] = s
         write_csv(out / f"{name}.csv", rec.columns, every=log_every)
 

@@ -127,7 +127,7 @@ def simulate_continuous(mission: Mission, plant_cfg: PlantConfig, duration_s: fl
         k1, rhs = f(t, x)
         out["t"].append(t)
         est = x[STATE_LEN:]
-        out["V"].append(ctrl.lyapunov(vstate(t, x), traj.update(t), est, truth))  # type: ignore
+        out["V"].append(ctrl.lyapunov(vstate(t, x), traj.update(t), est, truth))
         out["rhs"].append(rhs)
         h = 0.5 * dt_s
         k2, _ = f(t + h, tuple(a + h * d for a, d in zip(x, k1)))

@@ -15,6 +15,7 @@ replaced by zero (both as PX4 does).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from offboard.types import Vec3
@@ -45,8 +46,10 @@ class RateLoop:
         self.integ = [0.0, 0.0, 0.0]
         self.prev_rate = None
 
-    def update(self, rate: Vec3, rate_sp: Vec3, dt_s: float, active: bool = True) -> Vec3:
-        """Torque (N m) for the measured ``rate`` and setpoint ``rate_sp``."""
+    def update(self, rate: Sequence[float], rate_sp: Sequence[float], dt_s: float,
+               active: bool = True) -> Vec3:
+        """Torque (N m) for the measured ``rate`` and setpoint ``rate_sp`` (3 components
+        each: a plant state's ``s[OMEGA]`` slice will do)."""
         p = self.params
         if not active:
             self.reset()

@@ -10,12 +10,12 @@ import re
 import stat
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn, cast
 
 import yaml
 from yaml.composer import Composer
 from yaml.constructor import ConstructorError, SafeConstructor
-from yaml.events import AliasEvent
+from yaml.events import AliasEvent, Event
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 from yaml.reader import Reader
 from yaml.resolver import Resolver
@@ -45,7 +45,8 @@ def _where(mark: Any) -> str:
 
 
 if getattr(yaml, "__with_libyaml__", False):
-    from yaml.cyaml import CParser as _Parser  # scanner and parser in C (libyaml)
+    # scanner and parser in C (libyaml); the stub re-exports CParser only implicitly
+    from yaml.cyaml import CParser as _Parser  # type: ignore[attr-defined]
 else:  # pragma: no cover - PyYAML without libyaml
     from yaml.parser import Parser
     from yaml.scanner import Scanner
@@ -84,7 +85,7 @@ class _Loader(_Parser, Composer, SafeConstructor, Resolver):
     check_node = Composer.check_node
     get_node = Composer.get_node
 
-    def _refuse(self, mark: Any, allowed: str) -> None:
+    def _refuse(self, mark: Any, allowed: str) -> NoReturn:
         raise ConfigError(self.file, "<yaml>", _where(mark), allowed)
 
     def _count(self, n: int, mark: Any, alias: bool) -> None:
@@ -103,8 +104,8 @@ class _Loader(_Parser, Composer, SafeConstructor, Resolver):
             self._check_duplicate_keys(node)
         return node
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node:
-        event = self.peek_event()
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
+        event = cast(Event, self.peek_event())  # composing: an event is there
         mark = event.start_mark
         if self._depth >= _MAX_DEPTH:
             self._refuse(mark, f"nests lists and mappings deeper than {_MAX_DEPTH} levels")
@@ -176,7 +177,7 @@ class _Loader(_Parser, Composer, SafeConstructor, Resolver):
         except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:
             kind = node.tag.rsplit(":", 1)[-1]
             what = (f"{clip_text(node.value, 40)!r} as {kind}" if isinstance(node, ScalarNode)
-                    else f"a {node.id} as {kind}")
+                    else f"a {node.id} as {kind}")  # type: ignore[attr-defined]
             raise ConstructorError(None, None, f"cannot read {what} ({exc})",
                                    node.start_mark) from None
 
@@ -191,8 +192,9 @@ class _Loader(_Parser, Composer, SafeConstructor, Resolver):
         return SafeConstructor.construct_yaml_float(self, node)
 
 
-_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)
-_Loader.add_constructor("tag:yaml.org,2002:float", _Loader.construct_yaml_float)
+# (the stubs bound the loader type to PyYAML's own loaders)
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)  # type: ignore[type-var]
+_Loader.add_constructor("tag:yaml.org,2002:float", _Loader.construct_yaml_float)  # type: ignore[type-var]
 # YAML 1.2 floats that PyYAML's YAML 1.1 pattern reads as text: an exponent without a
 # dot or without a sign (5e0, 1e-3, 1E3, 1.5e3). Plain integers still match int first.
 _Loader.add_implicit_resolver(

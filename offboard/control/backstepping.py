@@ -182,6 +182,17 @@ class ControllerStatus(NamedTuple):
     V: float | None = None
 
 
+_Consts = tuple[
+    float, float, float, float, float, float, float,  # k1 k2 k3 zeta smax delta g
+    float, float, float, float, float, float,  # lambda1, lambda2
+    float, float, float, float,  # gamma1 gamma2 gamma_beta
+    bool, float, float | None, str,  # torque output, tau_ff, rate clip, yaw mode
+    float, float, float, float, float, float, float, float,  # projection bounds
+    float, float, float, float,  # m_max and the thrust-bound constants
+]
+"""The parameters one tick reads, unpacked at once (``BacksteppingController._c``)."""
+
+
 @dataclass(slots=True)
 class BacksteppingController:
     """Pure stateful wrapper: ``step(state, ref, dt) -> (command, status)``.
@@ -199,7 +210,7 @@ class BacksteppingController:
     _pb: Projection = field(init=False, repr=False)
     _pbeta: tuple[Projection, Projection] = field(init=False, repr=False)
     _bias_m: float = field(init=False, repr=False)
-    _c: tuple = field(init=False, repr=False)
+    _c: _Consts = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.est = self.params.initial_estimates()

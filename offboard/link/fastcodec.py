@@ -33,7 +33,8 @@ from pymavlink.dialects.v20 import common as mavlink
 try:  # pymavlink depends on fastcrc; without it the fast path is off
     from fastcrc.crc16 import mcrf4xx as _crc16
 except ImportError:  # pragma: no cover
-    _crc16 = None
+    # typed as the CRC function: every use is behind FAST_CODECS
+    _crc16 = None  # type: ignore[assignment, unused-ignore]
 
 FAST_CODECS = _crc16 is not None  # every codec below needs the CRC
 FAST_ODOMETRY = FAST_CODECS
@@ -68,6 +69,23 @@ class FastOdometry:
 
     __slots__ = ("_buf", "_comp", "_sys", "child_frame_id", "frame_id", "pitchspeed", "q",
                  "rollspeed", "time_usec", "vx", "vy", "vz", "x", "y", "yawspeed", "z")
+    # the slots' types (annotations only: no class attributes beside the slots)
+    time_usec: int
+    x: float
+    y: float
+    z: float
+    q: tuple[float, float, float, float]
+    vx: float
+    vy: float
+    vz: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+    frame_id: int
+    child_frame_id: int
+    _sys: int
+    _comp: int
+    _buf: bytes
 
     def get_type(self) -> str:
         """``ODOMETRY``."""
@@ -112,7 +130,7 @@ def fields_decoder(msg_class: Any) -> Callable[[bytes], tuple[Any, ...] | None]:
         payload = data[header:-2]
         if len(payload) < size:
             payload += bytes(size - len(payload))
-        return unpack(payload[:size])  # type: ignore[no-any-return]
+        return unpack(payload[:size])
 
     return fields
 

@@ -28,7 +28,7 @@ def odometry_to_state(m: Any) -> VehicleState | None:
     if m.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
         return None
     try:
-        r = quat_to_rot(tuple(q))  # type: ignore[arg-type]
+        r = quat_to_rot(tuple(q))
     except ValueError:
         return None
     if m.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:

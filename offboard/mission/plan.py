@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
-from offboard.trajectory import Hover, Sequence, Transition, from_config
+from offboard.trajectory import Hover, Sequence, Trajectory, Transition, from_config
 from offboard.types import Reference, Vec3
 
 if TYPE_CHECKING:
@@ -124,13 +124,13 @@ def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = 
     end = _rest(end_p, r1.yaw_rad)
     hold = mission.takeoff.hold_s if hold_s is None else hold_s
     up, down = mission.takeoff.duration_s, mission.landing.duration_s
-    segs: list[tuple[float, object]] = []
+    segs: list[tuple[float, Trajectory]] = []
     if hold > 0.0:
         segs.append((0.0, Hover(start.pos_ned_m, yaw0)))
     segs.append((hold, Transition(start, r0._replace(t_s=0.0), 0.0, up)))
     segs.append((hold + up, traj))
     segs.append((hold + up + mission.duration_s, Transition(r1, end, 0.0, down)))
-    seq = Sequence(segs)  # type: ignore[arg-type]
+    seq = Sequence(segs)
     plan = ReferencePlan(
         name=f"plan({traj.name})", ground_ned_m=(gx, gy, gz), start=start, end=end,
         t0_s=math.inf, hold_s=hold, takeoff_s=up, track_s=mission.duration_s,
