@@ -1,119 +1,65 @@
-"""The emulated flight controller: modes, arming, offboard semantics, inner loops.
+"""The emulated flight controller, common core: parameters, arming, setpoints, inner loops.
 
-Pure: no sockets, no clock. The server calls the ``handle_*`` methods with the
-sim time of arrival and ``step(dt)`` once per physics step. What it emulates,
-dialect by dialect (PX4 and ArduCopter):
+Pure: no sockets, no clock. The server builds the dialect's autopilot with
+:func:`make_autopilot` and calls the ``handle_*`` methods with the sim time of arrival
+and ``step(t, dt)`` once per physics step. The dialects live in their own modules, each
+written from the autopilot's source as read in ``docs/autopilot-conformance.md``:
 
-* **PX4.** OFFBOARD (main mode 6) is refused unless setpoints have streamed
-  at more than 2 Hz for at least 1 s. In OFFBOARD a setpoint stream lost for
-  ``COM_OF_LOSS_T`` (default 1 s) triggers the failsafe: hold (AUTO.LOITER)
-  for ``SIM_FS_HOLD_T`` s, then AUTO.LAND. SET_ATTITUDE_TARGET takes the rate
-  path only when the attitude is ignored (bit 7) and the roll and pitch rates
-  are present; otherwise the attitude path (quaternion + thrust) when the
-  attitude is present. ``thrust`` is normalized 0..1 through the plant's
-  thrust curve.
-* **ArduCopter.** GUIDED (4) and GUIDED_NOGPS (20) take SET_ATTITUDE_TARGET;
-  body rates are used only when all three are present (all-or-none), else the
-  quaternion. ``thrust`` is a climb-rate demand (0.5 = hold altitude) unless
-  GUID_OPTIONS bit 3 (value 8) makes it thrust. With no target for
-  GUID_TIMEOUT (3 s) the vehicle levels, stops turning (keeps its heading) and
-  holds its altitude (zero climb rate).
-* **The actuator path.** SET_ACTUATOR_CONTROL_TARGET group 0 (normalized
-  roll, pitch, yaw torque in -1..1 and thrust in 0..1) drives the plant's
-  torques directly, scaled by the configured maxima. Real PX4 dropped this
-  message in 1.14; this SITL keeps it for both dialects (in their offboard
-  modes) so the paper's torque output can be flown over MAVLink.
+* :mod:`sitl.px4` (:class:`sitl.px4.Px4Autopilot`): OFFBOARD entry and loss by
+  version, THROTTLE_IGNORE, AUTO.TAKEOFF, AUTO.RTL.
+* :mod:`sitl.ardupilot` (:class:`sitl.ardupilot.ArduCopterAutopilot`): GUIDED /
+  GUIDED_NOGPS by version, motor spool, the rate path through an attitude target,
+  angle boost, the land detector.
 
-Inner loops, all at the physics rate: a PX4-like rate PID
-(:mod:`sitl.rate_loop`, integrator reset while disarmed or landed, non-finite
-output replaced by zero), a quaternion attitude P loop, and a position /
-velocity loop for the hold and land modes that work without a companion. Land
-descends at the land speed and disarms after ``COM_DISARM_LAND`` s on the
-ground.
+What both share, here: the parameter protocol (:class:`Param`), arming, the actuator
+path (SET_ACTUATOR_CONTROL_TARGET group 0, normalized torques and thrust, scaled by
+the configured maxima; real PX4 dropped it in 1.14, this SITL keeps it for both
+dialects' offboard modes so the paper's torque output can be flown), and the inner
+loops at the physics rate: a PID on body rates (:mod:`sitl.rate_loop`), a quaternion
+attitude P loop, and a position / velocity loop with a moving target for the modes
+that fly without a companion (hold, land, takeoff, return).
 
-Every MAVLink number and mode here is :mod:`offboard.link.protocol`'s; the PX4
-modes emulated are a named selection of its table (:data:`EMULATED_PX4_MAIN`).
-One file: modes, failsafes, parameters and inner loops share the emulated flight
-controller's state and are cohesive.
+Rate-loop gains are served in the autopilot's own units: normalized torque (-1..1, the
+mixer's input) per rad/s, as PX4's MC_*RATE_* and ArduPilot's ATC_RAT_* are; the
+plant's ``rate_loop`` (angular acceleration per rad/s, times the autopilot's inertia
+estimate) is converted with ``torque_max_nm``.
+
+Every MAVLink number and mode is :mod:`offboard.link.protocol`'s. One file: the core's
+parameters, modes, setpoints and inner loops share one state (the dialects subclass it),
+so they are cohesive.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 from offboard.geometry import quat_to_rot, rot_to_quat, yaw_of
 from offboard.link import protocol
 from offboard.link.protocol import (
-    COPTER_LAND_LIKE,
-    COPTER_MODES,
-    COPTER_OFFBOARD_LIKE,
-    COPTER_STABILIZE,
-    GUID_OPTIONS,
-    GUID_OPTIONS_THRUST_AS_THRUST,
     MAV_LANDED_STATE_IN_AIR,
     MAV_LANDED_STATE_LANDING,
     MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_GUIDED_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
-    MAV_RESULT_FAILED,
-    MAV_RESULT_TEMPORARILY_REJECTED,
-    MAV_SEVERITY_ERROR,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     MAV_STATE_ACTIVE,
     MAV_STATE_CRITICAL,
     MAV_STATE_STANDBY,
-    PX4_AUTO_LAND,
-    PX4_AUTO_LOITER,
-    PX4_AUTO_MISSION,
-    PX4_AUTO_READY,
-    PX4_AUTO_RTL,
-    PX4_AUTO_TAKEOFF,
-    PX4_HOLD,
-    PX4_LAND,
-    PX4_LAND_LIKE,
-    PX4_MAIN_ACRO,
-    PX4_MAIN_ALTCTL,
-    PX4_MAIN_AUTO,
-    PX4_MAIN_MANUAL,
-    PX4_MAIN_OFFBOARD,
-    PX4_MAIN_POSCTL,
-    PX4_MAIN_STABILIZED,
-    PX4_OFFBOARD,
-    PX4_POSCTL,
-    TM_ATTITUDE_IGNORE,
-    TM_PITCH_RATE_IGNORE,
-    TM_ROLL_RATE_IGNORE,
-    TM_THROTTLE_IGNORE,
-    TM_YAW_RATE_IGNORE,
 )
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import Vec3
 from sitl.dynamics import OMEGA, POS, PZ, R22, ROT, VEL, VZ, Plant
 from sitl.rate_loop import RateLoop, RateLoopParams
 
-# The PX4 modes this SITL emulates, a selection from the protocol table
-# (protocol.PX4_MAIN_MODES / PX4_AUTO_SUB_MODES): every main mode up to STABILIZED and
-# the AUTO sub modes up to LAND. RATTITUDE, SIMPLE, TERMINATION and the AUTO sub modes
-# FOLLOW_TARGET, PRECLAND and VTOL_TAKEOFF are refused (MAV_RESULT_DENIED) as unknown.
-EMULATED_PX4_MAIN = frozenset({PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL,
-                               PX4_MAIN_AUTO, PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD,
-                               PX4_MAIN_STABILIZED})
-EMULATED_PX4_AUTO_SUB = frozenset({PX4_AUTO_READY, PX4_AUTO_TAKEOFF, PX4_AUTO_LOITER,
-                                   PX4_AUTO_MISSION, PX4_AUTO_RTL, PX4_AUTO_LAND})
-# ArduCopter: every mode of protocol.COPTER_MODES is accepted.
-
-# PX4's offboard availability: a setpoint stream faster than 2 Hz (no gap over 0.5 s)
-# for at least 1 s; a gap over 0.5 s starts a new stream.
-OFFBOARD_STREAM_GAP_S = 0.5
-OFFBOARD_STREAM_MIN_S = 1.0
-# SET_ATTITUDE_TARGET's attitude path refuses a quaternion of squared norm below this.
-MIN_Q_NORM2 = 1e-6
-# Auto-disarm delay when neither COM_DISARM_LAND nor DISARM_DELAY is a parameter.
+# Auto-disarm delay when the dialect names none.
 DEFAULT_DISARM_DELAY_S = 2.0
 # On the ground, hold needs no thrust unless its target is more than this above.
 HOLD_GROUND_MARGIN_M = 0.05
@@ -123,10 +69,10 @@ MAX_RATE_SP_RAD_S = 6.0
 # and the climb-rate path divides by a cosine of the tilt (R22) of at least MIN_COS_TILT.
 MIN_VERTICAL_G_FRACTION = 0.2
 MIN_COS_TILT = 0.3
-# ArduCopter's climb-rate reading of SET_ATTITUDE_TARGET.thrust: this value holds altitude.
-CLIMB_HOLD_THRUST = 0.5
-# STATUSTEXT.text holds at most 50 characters.
+# STATUSTEXT.text holds 50 characters; longer texts go out in chunks (sitl.streams).
 STATUSTEXT_LEN = 50
+# Longest text an autopilot sends (PX4 mavlink_log: 127; ArduPilot: 50 x chunks).
+STATUSTEXT_MAX = 127
 
 
 @dataclass(frozen=True)
@@ -142,66 +88,6 @@ class Param:
     is_int: bool = False
 
 
-def param_table(dialect: str, rl: RateLoopParams) -> list[Param]:
-    """The parameters this SITL serves over the parameter protocol."""
-    if dialect == "px4":
-        return [
-            Param("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint loss timeout"),
-            Param("SIM_FS_HOLD_T", 3.0, 0.0, 600.0, "s", "failsafe hold time before land"),
-            Param("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "auto-disarm delay after landing"),
-            Param("MPC_LAND_SPEED", 0.7, 0.1, 5.0, "m/s", "land descent speed"),
-            Param("MPC_XY_P", 0.95, 0.0, 5.0, "1/s", "position gain"),
-            Param("MPC_XY_VEL_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
-            Param("MPC_Z_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
-            Param("MPC_Z_VEL_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
-            Param("MPC_Z_VEL_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
-            Param("MPC_TILTMAX_AIR", 35.0, 5.0, 89.0, "deg", "maximum tilt in auto modes"),
-            Param("MC_ROLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
-            Param("MC_PITCH_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
-            Param("MC_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
-            *_rate_params("px4", 0, rl), *_rate_params("px4", 1, rl), *_rate_params("px4", 2, rl),
-        ]
-    return [
-        Param(GUID_OPTIONS, 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
-        Param("GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "guided attitude target timeout"),
-        Param("DISARM_DELAY", 2.0, 0.0, 127.0, "s", "auto-disarm delay after landing", True),
-        Param("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "land descent speed"),
-        Param("PILOT_SPEED_UP", 250.0, 50.0, 500.0, "cm/s", "climb rate at thrust 1"),
-        Param("PILOT_SPEED_DN", 150.0, 50.0, 500.0, "cm/s", "descent rate at thrust 0"),
-        Param("PSC_POSXY_P", 1.0, 0.0, 5.0, "1/s", "position gain"),
-        Param("PSC_VELXY_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
-        Param("PSC_POSZ_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
-        Param("PSC_VELZ_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
-        Param("PSC_VELZ_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
-        Param("ANGLE_MAX", 3500.0, 1000.0, 8000.0, "cdeg", "maximum lean angle"),
-        Param("ATC_ANG_RLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
-        Param("ATC_ANG_PIT_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
-        Param("ATC_ANG_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
-        *_rate_params("ardupilot", 0, rl), *_rate_params("ardupilot", 1, rl),
-        *_rate_params("ardupilot", 2, rl),
-    ]
-
-
-# Rate-loop parameter names per axis: P, I, D, FF, integrator limit. MAVLink param ids
-# are at most 16 characters, so PX4 names its integrator limits MC_RR_INT_LIM etc.
-RATE_PARAM_NAMES: dict[str, tuple[tuple[str, str, str, str, str], ...]] = {
-    "px4": tuple((f"MC_{ax}RATE_P", f"MC_{ax}RATE_I", f"MC_{ax}RATE_D", f"MC_{ax}RATE_FF",
-                  f"MC_{a}R_INT_LIM") for ax, a in (("ROLL", "R"), ("PITCH", "P"),
-                                                    ("YAW", "Y"))),
-    "ardupilot": tuple((f"ATC_RAT_{ax}_P", f"ATC_RAT_{ax}_I", f"ATC_RAT_{ax}_D",
-                        f"ATC_RAT_{ax}_FF", f"ATC_RAT_{ax}_IMAX") for ax in ("RLL", "PIT", "YAW")),
-}
-
-
-def _rate_params(dialect: str, i: int, rl: RateLoopParams) -> list[Param]:
-    names = RATE_PARAM_NAMES[dialect][i]
-    vals = (rl.kp[i], rl.ki[i], rl.kd[i], rl.ff[i], rl.int_lim[i])
-    his = (1e4, 1e5, 1e3, 1e3, 1e5)
-    docs = ("rate P (1/s, times J)", "rate I (1/s^2)", "rate D", "rate feed-forward",
-            "rate integrator limit (rad/s^2)")
-    return [Param(n, v, 0.0, h, "", d) for n, v, h, d in zip(names, vals, his, docs)]
-
-
 @dataclass(frozen=True)
 class AutopilotConfig:
     """Static autopilot settings (the tunable ones are parameters)."""
@@ -213,6 +99,14 @@ class AutopilotConfig:
     hover_mass_kg: float = 0.2  # the autopilot's belief, for hold / land modes
     rate_loop: RateLoopParams = field(default_factory=RateLoopParams)
     param_overrides: tuple[tuple[str, float], ...] = ()
+    home_lla: tuple[float, float, float] | None = None  # None: the dialect's SITL home
+    statustext_gcs_only: bool = False  # PX4: text only to links heartbeating as a GCS
+    # ArduCopter fidelity, each switchable (plant autopilot.ardupilot): body rates through
+    # the attitude target (else a plain rate PID, as this SITL had); the arming delay and
+    # motor spool; EXTENDED_SYS_STATE from land_complete (IN_AIR once spooled)
+    ac_attitude_target: bool = True
+    ac_spool: bool = True
+    ac_land_complete_state: bool = True
 
 
 @dataclass
@@ -227,27 +121,88 @@ class Setpoint:
     climb_rate_m_s: float = 0.0
     torque_nm: Vec3 = (0.0, 0.0, 0.0)
     yaw_rate: float | None = None
+    thrust_norm: float = 0.0  # the message's thrust field as sent (clamped 0..1)
 
 
+# --------------------------------------------------------------------------- rate gains
+def rate_gain_params(names: tuple[tuple[str, str, str, str, str], ...], rl: RateLoopParams,
+                     torque_max_nm: Vec3 | None, docs_units: str) -> list[Param]:
+    """The plant's rate loop as the autopilot's parameters, in normalized torque units:
+    P, I, D, FF and the integrator limit of axis i times ``J_ap[i] / torque_max[i]``."""
+    out = []
+    for i, axis in enumerate(names):
+        k = _gain_scale(rl, torque_max_nm, i)
+        vals = (rl.kp[i], rl.ki[i], rl.kd[i], rl.ff[i], rl.int_lim[i])
+        docs = ("rate P", "rate I", "rate D", "rate feed-forward", "rate integrator limit")
+        out += [Param(n, v * k, 0.0, 1e3, "", f"{d} ({docs_units})")
+                for n, v, d in zip(axis, vals, docs)]
+    return out
+
+
+def _gain_scale(rl: RateLoopParams, torque_max_nm: Vec3 | None, i: int) -> float:
+    tmax = torque_max_nm[i] if torque_max_nm is not None else math.inf
+    return rl.j_ap_kg_m2[i] / tmax if math.isfinite(tmax) and tmax > 0 else 1.0
+
+
+def param_table(dialect: str, rl: RateLoopParams, version: tuple[int, int, int] | None = None,
+                torque_max_nm: Vec3 | None = None) -> list[Param]:
+    """The parameters the dialect (at ``version``, default: the SITL's) serves."""
+    if dialect == "px4":
+        from sitl.px4 import px4_params
+
+        return px4_params(rl, version or (1, 13, 3), torque_max_nm)
+    from sitl.ardupilot import ardupilot_params
+
+    return ardupilot_params(rl, version or (4, 5, 0), torque_max_nm)
+
+
+def known_param_names() -> frozenset[str]:
+    """Every parameter name of any dialect and version: a plant may set the other
+    dialect's parameters (they apply when it flies that dialect)."""
+    rl = RateLoopParams()
+    names: set[str] = set()
+    for dialect, versions in (("px4", ((1, 13, 3), (1, 17, 0))),
+                              ("ardupilot", ((4, 5, 0), (4, 8, 0)))):
+        for v in versions:
+            names |= {p.name for p in param_table(dialect, rl, v)}
+    return frozenset(names)
+
+
+def make_autopilot(plant: Plant, cfg: AutopilotConfig) -> Autopilot:
+    """The emulated autopilot of ``cfg.dialect`` around ``plant``."""
+    if cfg.dialect == "px4":
+        from sitl.px4 import Px4Autopilot
+
+        return Px4Autopilot(plant, cfg)
+    if cfg.dialect == "ardupilot":
+        from sitl.ardupilot import ArduCopterAutopilot
+
+        return ArduCopterAutopilot(plant, cfg)
+    raise ValueError(f"dialect must be px4 or ardupilot, got {cfg.dialect!r}")
+
+
+# --------------------------------------------------------------------------- the core
 @dataclass
 class Autopilot:
-    """An emulated PX4 / ArduCopter around a :class:`sitl.dynamics.Plant`."""
+    """What PX4 and ArduCopter share; :func:`make_autopilot` builds a dialect's."""
 
     plant: Plant
     cfg: AutopilotConfig
     armed: bool = False
-    mode: tuple[int, int] = PX4_POSCTL
+    mode: tuple[int, int] = (0, 0)
     params: dict[str, float] = field(default_factory=dict)
     setpoint: Setpoint | None = None
     failsafe: str | None = None
     messages: list[tuple[int, str]] = field(default_factory=list)  # (severity, text) to send
     counters: dict[str, int] = field(default_factory=dict)
+    home_ned: tuple[float, ...] = (0.0, 0.0, 0.0)
+    takeoff_t: float | None = None  # sim time of the first lift-off after arming
     _schema: dict[str, Param] = field(default_factory=dict)
     _rate_names: frozenset[str] = frozenset()
     _rate: RateLoop = field(init=False)
-    _sp_first_t: float = -1e9
     _sp_last_t: float = -1e9
-    _hold_pos: Vec3 | None = None
+    _hold_pos: tuple[float, ...] | None = None
+    _hold_vel: Vec3 = (0.0, 0.0, 0.0)  # feed-forward of a moving hold target
     _hold_yaw: float = 0.0
     _fs_t: float = 0.0
     _ground_t: float | None = None
@@ -255,31 +210,46 @@ class Autopilot:
     _ctl: tuple[float, Vec3] = (0.0, (0.0, 0.0, 0.0))
     _last_rate_sp: Vec3 = (0.0, 0.0, 0.0)
     _last_q_sp: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    _was_on_ground: bool = True
+
+    dialect: ClassVar[str] = ""
+    rate_param_names: ClassVar[tuple[tuple[str, str, str, str, str], ...]] = ()
+    initial_mode: ClassVar[tuple[int, int]] = (0, 0)
 
     def __post_init__(self) -> None:
-        d = self.cfg.dialect
-        if d not in ("px4", "ardupilot"):
-            raise ValueError(f"dialect must be px4 or ardupilot, got {d!r}")
-        self._schema = {p.name: p for p in param_table(d, self.cfg.rate_loop)}
-        self._rate_names = frozenset(n for axis in RATE_PARAM_NAMES[d] for n in axis)
+        if self.cfg.dialect != self.dialect:
+            raise ValueError(f"{type(self).__name__} flies {self.dialect}, not "
+                             f"{self.cfg.dialect!r}")
+        self._schema = {p.name: p for p in param_table(
+            self.dialect, self.cfg.rate_loop, self.cfg.version, self.cfg.torque_max_nm)}
+        self._rate_names = frozenset(n for axis in self.rate_param_names for n in axis)
         self.params = {p.name: p.default for p in self._schema.values()}
+        known = None
         for name, value in self.cfg.param_overrides:
             if name not in self.params:
+                known = known or known_param_names()
+                if name in known:
+                    continue  # the other dialect's (or version's) parameter
                 raise ValueError(f"unknown autopilot parameter {name!r}")
             self.params[name] = float(value)
-        self._rate = RateLoop(self._rate_params())
-        self.mode = PX4_POSCTL if d == "px4" else (COPTER_STABILIZE, 0)
+        # the plant's gains as configured (bit for bit), unless a parameter overrides them
+        self._rate = RateLoop(self.cfg.rate_loop)
+        if any(n in self._rate_names for n, _ in self.cfg.param_overrides):
+            self._rate.params = self._rate_params()
+        self.mode = self.initial_mode
+        self.home_ned = self.plant.s[POS]
+        self._was_on_ground = self.plant.on_ground
         self.counters = {"setpoints": 0, "setpoints_rejected": 0, "commands": 0}
 
     # ------------------------------------------------------------------ identity
     @property
     def autopilot_id(self) -> int:
         """MAV_AUTOPILOT of the dialect."""
-        return protocol.autopilot_id(self.cfg.dialect)
+        return protocol.autopilot_id(self.dialect)
 
     def custom_mode(self) -> int:
         """HEARTBEAT.custom_mode of the mode (:func:`offboard.link.protocol.pack_mode`)."""
-        return protocol.pack_mode(self.cfg.dialect, self.mode)
+        return protocol.pack_mode(self.dialect, self.mode)
 
     def base_mode(self) -> int:
         """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed and
@@ -299,19 +269,29 @@ class Autopilot:
 
     def mode_name(self) -> str:
         """Human name of the current mode (:func:`offboard.link.protocol.mode_name`)."""
-        return protocol.mode_name(self.cfg.dialect, self.custom_mode())
+        return protocol.mode_name(self.dialect, self.custom_mode())
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
+        cat = self._category()
         if self.plant.on_ground:
+            if cat == "takeoff" and self.armed:
+                return MAV_LANDED_STATE_TAKEOFF
             return MAV_LANDED_STATE_ON_GROUND
-        if self._category() == "land":
+        if cat == "land" or (cat == "rtl" and self._landing()):
             return MAV_LANDED_STATE_LANDING
         return MAV_LANDED_STATE_IN_AIR
+
+    def _landing(self) -> bool:
+        return False
 
     def version_int(self) -> int:
         """AUTOPILOT_VERSION.flight_sw_version (:func:`offboard.link.protocol.version_int`)."""
         return protocol.version_int(*self.cfg.version)
+
+    def version_at_least(self, *v: int) -> bool:
+        """Whether ``autopilot.version`` is ``v`` or newer."""
+        return tuple(self.cfg.version) >= v
 
     # ------------------------------------------------------------------ params
     def param_list(self) -> list[tuple[str, float, bool]]:
@@ -329,73 +309,57 @@ class Autopilot:
         return True
 
     def _rate_params(self) -> RateLoopParams:
+        """The rate loop from the parameters (normalized torque back to J-scaled units)."""
         g = self.params.get
-        axes = RATE_PARAM_NAMES[self.cfg.dialect]
+        rl = self.cfg.rate_loop
+        axes = self.rate_param_names
 
         def v(k: int) -> Vec3:
-            return (g(axes[0][k], 0.0), g(axes[1][k], 0.0), g(axes[2][k], 0.0))  # type: ignore
+            return tuple(g(axes[i][k], 0.0) / _gain_scale(rl, self.cfg.torque_max_nm, i)
+                         for i in range(3))  # type: ignore[return-value]
 
         return RateLoopParams(kp=v(0), ki=v(1), kd=v(2), ff=v(3), int_lim=v(4),
-                              j_ap_kg_m2=self.cfg.rate_loop.j_ap_kg_m2)
+                              j_ap_kg_m2=rl.j_ap_kg_m2)
 
-    # ------------------------------------------------------------------ modes
+    # ------------------------------------------------------------------ modes (dialect)
     def _category(self, mode: tuple[int, int] | None = None) -> str:
-        m = self.mode if mode is None else mode
-        if self.cfg.dialect == "px4":
-            if m == PX4_OFFBOARD:
-                return "offboard"
-            if m in PX4_LAND_LIKE:
-                return "land"
-            return "hold"
-        if m[0] in COPTER_OFFBOARD_LIKE:
-            return "offboard"
-        if m[0] in COPTER_LAND_LIKE:
-            return "land"
-        return "hold"
-
-    def offboard_signal_ok(self, t: float) -> bool:
-        """PX4's offboard availability: > 2 Hz stream for at least 1 s."""
-        return (t - self._sp_last_t <= OFFBOARD_STREAM_GAP_S
-                and self._sp_last_t - self._sp_first_t >= OFFBOARD_STREAM_MIN_S)
+        """"offboard", "land", "hold", "takeoff", "rtl" or "off" (motors stopped)."""
+        raise NotImplementedError
 
     def set_mode(self, t: float, mode: tuple[int, int], reason: str = "") -> int:
         """Switch mode; returns a MAV_RESULT."""
-        d = self.cfg.dialect
-        if d == "px4":
-            main, sub = mode
-            if main not in EMULATED_PX4_MAIN or (
-                    main == PX4_MAIN_AUTO and sub not in EMULATED_PX4_AUTO_SUB):
-                return MAV_RESULT_DENIED
-            if main != PX4_MAIN_AUTO:
-                mode = (main, 0)
-            if mode == PX4_OFFBOARD and not self.offboard_signal_ok(t):
-                self._say(MAV_SEVERITY_WARNING,
-                          "Switching to Offboard is currently not available: no setpoints")
-                return MAV_RESULT_TEMPORARILY_REJECTED
-        elif mode[0] not in COPTER_MODES:
-            return MAV_RESULT_FAILED
-        else:
-            mode = (mode[0], 0)
-        if mode != self.mode:
-            self._enter(t, mode, reason)
-        return MAV_RESULT_ACCEPTED
+        raise NotImplementedError
+
+    def handle_attitude_target(self, t: float, type_mask: int, q: tuple[float, ...],
+                               rates: Vec3, thrust: float) -> bool:
+        """SET_ATTITUDE_TARGET; returns False (and counts it) when the message is unusable."""
+        raise NotImplementedError
 
     def _enter(self, t: float, mode: tuple[int, int], reason: str = "") -> None:
         self.mode = mode
         if self._category(mode) != "offboard":
             s = self.plant.s
             self._hold_pos = s[POS]
-            self._hold_yaw = yaw_of(s[ROT])
+            self._hold_vel = (0.0, 0.0, 0.0)
+            self._hold_yaw = yaw_of(s[ROT])  # type: ignore[arg-type]
             self._vz_int = 0.0
         if self._category(mode) != "land":
             self._ground_t = None
         if reason != "failsafe":
             self.failsafe = None
+        self._on_enter(t, mode)
         self._say(MAV_SEVERITY_INFO,
                   f"mode {self.mode_name()}" + (f" ({reason})" if reason else ""))
 
+    def _on_enter(self, t: float, mode: tuple[int, int]) -> None:
+        """Dialect hook on a mode change."""
+
     def _say(self, severity: int, text: str) -> None:
-        self.messages.append((severity, text[:STATUSTEXT_LEN]))
+        self.messages.append((severity, text[:STATUSTEXT_MAX]))
+
+    def say(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT (the server sends it, in chunks)."""
+        self._say(severity, text)
 
     # ------------------------------------------------------------------ commands
     def arm(self, t: float, arm: bool, force: bool) -> int:
@@ -403,15 +367,19 @@ class Autopilot:
         if arm:
             if self.armed:
                 return MAV_RESULT_ACCEPTED
-            if self._category() == "offboard" and self.cfg.dialect == "px4" and not (
-                    self.offboard_signal_ok(t) or force):
-                return MAV_RESULT_DENIED
+            refused = self._arm_refusal(t, force)
+            if refused is not None:
+                return refused
             if not self.plant.on_ground and not force and self.plant.params.ground:
                 return MAV_RESULT_DENIED
             self.armed = True
             self._rate.reset()
             self._vz_int = 0.0
             self._ground_t = None
+            self.takeoff_t = None
+            self._was_on_ground = self.plant.on_ground
+            self.home_ned = self.plant.s[POS]
+            self._on_arm(t)
             self._say(MAV_SEVERITY_INFO, "Armed")
             return MAV_RESULT_ACCEPTED
         if not self.armed:
@@ -422,6 +390,13 @@ class Autopilot:
         self._disarm("commanded" if not force else "forced")
         return MAV_RESULT_ACCEPTED
 
+    def _arm_refusal(self, t: float, force: bool) -> int | None:
+        """Dialect hook: a MAV_RESULT refusing to arm, or None."""
+        return None
+
+    def _on_arm(self, t: float) -> None:
+        """Dialect hook after arming."""
+
     def _disarm(self, why: str) -> None:
         self.armed = False
         self._rate.reset()
@@ -430,59 +405,20 @@ class Autopilot:
 
     def land(self, t: float) -> int:
         """MAV_CMD_NAV_LAND: the dialect's land mode."""
-        return self.set_mode(t, protocol.land_mode_of(self.cfg.dialect)[1], "land")
+        return self.set_mode(t, protocol.land_mode_of(self.dialect)[1], "land")
+
+    def takeoff(self, t: float, alt_amsl_m: float) -> int | None:
+        """MAV_CMD_NAV_TAKEOFF (param7 AMSL, NaN: default); None: not supported."""
+        return None
+
+    def return_to_launch(self, t: float) -> int | None:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH; None: not supported."""
+        return None
+
+    def on_heartbeat(self, t: float, sysid: int, mav_type: int) -> None:
+        """A HEARTBEAT from another system (the GCS failsafe counts them)."""
 
     # ------------------------------------------------------------------ setpoints
-    def handle_attitude_target(self, t: float, type_mask: int, q: tuple[float, ...],
-                               rates: Vec3, thrust: float) -> bool:
-        """SET_ATTITUDE_TARGET; returns False (and counts it) when the message is unusable."""
-        vals = (*q, *rates, thrust)
-        if not all(math.isfinite(x) for x in vals):
-            self.counters["setpoints_rejected"] += 1
-            return False
-        if type_mask & TM_THROTTLE_IGNORE:
-            self.counters["setpoints_rejected"] += 1
-            return False
-        att_ignored = bool(type_mask & TM_ATTITUDE_IGNORE)
-        rp_present = not (type_mask & (TM_ROLL_RATE_IGNORE | TM_PITCH_RATE_IGNORE))
-        yaw_present = not (type_mask & TM_YAW_RATE_IGNORE)
-        if self.cfg.dialect == "px4":
-            if att_ignored and rp_present:
-                kind = "rates"
-            elif not att_ignored:
-                kind = "attitude"
-            else:
-                self.counters["setpoints_rejected"] += 1
-                return False
-            sp = Setpoint(kind, t, rates=(rates[0], rates[1], rates[2] if yaw_present else 0.0),
-                          q=tuple(q), thrust_n=self.cfg.thrust_curve.to_newtons(thrust),  # type: ignore
-                          yaw_rate=rates[2] if yaw_present else None)
-        else:
-            all_rates = rp_present and yaw_present
-            if all_rates:
-                kind = "rates"
-            elif not att_ignored:
-                kind = "attitude"
-            else:
-                self.counters["setpoints_rejected"] += 1
-                return False
-            as_thrust = int(self.params[GUID_OPTIONS]) & GUID_OPTIONS_THRUST_AS_THRUST
-            sp = Setpoint(kind if as_thrust else "climb_" + kind, t, rates=tuple(rates),  # type: ignore
-                          q=tuple(q), thrust_n=self.cfg.thrust_curve.to_newtons(thrust),  # type: ignore
-                          climb_rate_m_s=self._climb_rate(thrust))
-        if kind == "attitude" and sum(c * c for c in q) < MIN_Q_NORM2:
-            self.counters["setpoints_rejected"] += 1
-            return False
-        self._accept(t, sp)
-        return True
-
-    def _climb_rate(self, thrust: float) -> float:
-        up = self.params["PILOT_SPEED_UP"] / 100.0
-        dn = self.params["PILOT_SPEED_DN"] / 100.0
-        x = min(max(thrust, 0.0), 1.0)
-        h = CLIMB_HOLD_THRUST
-        return (x - h) * 2.0 * (up if x >= h else dn)  # positive = climb
-
     def handle_actuator_target(self, t: float, group: int, controls: tuple[float, ...]) -> bool:
         """SET_ACTUATOR_CONTROL_TARGET group 0: normalized torques and thrust."""
         if group != 0 or not all(math.isfinite(c) for c in controls[:4]):
@@ -495,9 +431,11 @@ class Autopilot:
         self._accept(t, sp)
         return True
 
+    def _reject(self) -> bool:
+        self.counters["setpoints_rejected"] += 1
+        return False
+
     def _accept(self, t: float, sp: Setpoint) -> None:
-        if t - self._sp_last_t > OFFBOARD_STREAM_GAP_S:
-            self._sp_first_t = t
         self._sp_last_t = t
         self.setpoint = sp
         self.counters["setpoints"] += 1
@@ -506,82 +444,49 @@ class Autopilot:
     def step(self, t: float, dt: float) -> None:
         """One physics step at sim time ``t``: failsafes, the mode's control, the plant."""
         self._failsafes(t)
-        thrust, torque = self._control(t, dt)
+        thrust, torque = self._control(t, dt) if self.armed else self._disarmed(dt)
         self._ctl = (thrust, torque)
         self.plant.step(thrust, torque, dt)
+        on_g = self.plant.on_ground
+        if self.armed and self.takeoff_t is None and self._was_on_ground and not on_g:
+            self.takeoff_t = t + dt
+        self._was_on_ground = on_g
         self._auto_disarm(t + dt)
 
+    def _disarmed(self, dt: float) -> tuple[float, Vec3]:
+        self._rate.update(self.plant.s[OMEGA], (0.0, 0.0, 0.0), dt, active=False)
+        return 0.0, (0.0, 0.0, 0.0)
+
     def _failsafes(self, t: float) -> None:
-        cat = self._category()
-        if self.cfg.dialect == "px4":
-            if cat == "offboard" and self.armed and (
-                    t - self._sp_last_t > self.params["COM_OF_LOSS_T"]):
-                self.failsafe = "offboard lost"
-                self._fs_t = t
-                self._say(MAV_SEVERITY_ERROR, "Failsafe: offboard lost, hold then land")
-                self._enter(t, PX4_HOLD, "failsafe")
-            elif (self.failsafe == "offboard lost" and self.mode == PX4_HOLD
-                  and t - self._fs_t >= self.params["SIM_FS_HOLD_T"]):
-                self._enter(t, PX4_LAND, "failsafe")
+        """Dialect hook: loss-of-setpoint and other failsafes."""
 
     def _auto_disarm(self, t: float) -> None:
-        if not self.armed or not self.plant.on_ground or self._category() != "land":
+        """Disarm after the dialect's delay on the ground in a land mode."""
+        if not self.armed or not self.plant.on_ground or not self._disarm_here():
             self._ground_t = None
             return
         if self._ground_t is None:
             self._ground_t = t
-        delay = self.params.get("COM_DISARM_LAND",
-                                self.params.get("DISARM_DELAY", DEFAULT_DISARM_DELAY_S))
-        if delay >= 0 and t - self._ground_t >= delay:
+        if self._disarm_delay() >= 0 and t - self._ground_t >= self._disarm_delay():
             self._disarm("landed")
 
-    def _control(self, t: float, dt: float) -> tuple[float, Vec3]:
-        s = self.plant.s
-        omega = s[OMEGA]
-        if not self.armed:
-            self._rate.update(omega, (0.0, 0.0, 0.0), dt, active=False)
-            return 0.0, (0.0, 0.0, 0.0)
-        cat = self._category()
-        sp = self.setpoint
-        if cat == "offboard":
-            if sp is None:
-                return self._hold_control(dt, climb=None)
-            if self.cfg.dialect == "ardupilot" and t - sp.t_s > self.params["GUID_TIMEOUT"]:
-                # GUID_TIMEOUT, as ArduCopter: level, zero yaw rate (the heading stays where
-                # it is), zero climb rate
-                level = _attitude_from_z(0.0, 0.0, 1.0, yaw_of(s[ROT]))
-                return self._attitude_control(dt, level, None, self._vertical_thrust(dt, 0.0))
-            if sp.kind == "actuator":
-                self._rate.update(omega, omega, dt, active=False)
-                return sp.thrust_n, sp.torque_nm
-            if sp.kind in ("rates", "climb_rates"):
-                thrust = sp.thrust_n if sp.kind == "rates" else self._vertical_thrust(
-                    dt, sp.climb_rate_m_s)
-                return thrust, self._rates_to_torque(omega, sp.rates, dt)
-            thrust = sp.thrust_n if sp.kind == "attitude" else self._vertical_thrust(
-                dt, sp.climb_rate_m_s)
-            return self._attitude_control(dt, sp.q, sp.yaw_rate, thrust)
-        if cat == "land":
-            speed = (self.params["MPC_LAND_SPEED"] if self.cfg.dialect == "px4"
-                     else self.params["LAND_SPEED"] / 100.0)
-            return self._hold_control(dt, climb=-speed)
-        return self._hold_control(dt, climb=None)
+    def _disarm_here(self) -> bool:
+        return self._category() == "land"
 
-    def _rates_to_torque(self, omega: Vec3, rate_sp: Vec3, dt: float) -> Vec3:
+    def _disarm_delay(self) -> float:
+        return DEFAULT_DISARM_DELAY_S
+
+    def _control(self, t: float, dt: float) -> tuple[float, Vec3]:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ inner loops
+    def _rates_to_torque(self, omega: Sequence[float], rate_sp: Vec3, dt: float) -> Vec3:
         self._last_rate_sp = rate_sp
         return self._rate.update(omega, rate_sp, dt, active=not self.plant.on_ground)
 
-    def _gains(self) -> dict[str, float]:
-        p = self.params
-        if self.cfg.dialect == "px4":
-            return {"xy_p": p["MPC_XY_P"], "xy_v": p["MPC_XY_VEL_P"], "z_p": p["MPC_Z_P"],
-                    "z_v": p["MPC_Z_VEL_P"], "z_i": p["MPC_Z_VEL_I"],
-                    "tilt": math.radians(p["MPC_TILTMAX_AIR"]),
-                    "att": (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])}
-        return {"xy_p": p["PSC_POSXY_P"], "xy_v": p["PSC_VELXY_P"], "z_p": p["PSC_POSZ_P"],
-                "z_v": p["PSC_VELZ_P"], "z_i": p["PSC_VELZ_I"],
-                "tilt": math.radians(p["ANGLE_MAX"] / 100.0),
-                "att": (p["ATC_ANG_RLL_P"], p["ATC_ANG_PIT_P"], p["ATC_ANG_YAW_P"])}
+    def _gains(self) -> dict[str, Any]:
+        """xy_p, xy_v, z_p, z_v, z_i, tilt (rad), att (roll, pitch, yaw P)."""
+        raise NotImplementedError
 
     def _vertical_thrust(self, dt: float, climb_m_s: float) -> float:
         """Thrust (N) for a climb-rate demand (positive up), level flight assumed."""
@@ -595,11 +500,12 @@ class Autopilot:
         return max(0.0, m * (self.plant.params.g_m_s2 - acc) / r22)
 
     def _hold_control(self, dt: float, climb: float | None) -> tuple[float, Vec3]:
-        """Position hold (climb None) or descent at ``-climb`` with horizontal hold."""
+        """Position hold (climb None) or descent at ``-climb`` with horizontal hold; the hold
+        target may move (``_hold_vel`` is then its velocity, fed forward)."""
         s = self.plant.s
         if self._hold_pos is None:
             self._hold_pos = s[POS]
-            self._hold_yaw = yaw_of(s[ROT])
+            self._hold_yaw = yaw_of(s[ROT])  # type: ignore[arg-type]
         if self.plant.on_ground and (
                 climb is not None or self._hold_pos[2] >= s[PZ] - HOLD_GROUND_MARGIN_M):
             self._rate.update(s[OMEGA], (0.0, 0.0, 0.0), dt, active=False)
@@ -609,9 +515,10 @@ class Autopilot:
         hx, hy, hz = self._hold_pos
         px, py, pz = s[POS]
         vx, vy, vz = s[VEL]
-        vsx = g["xy_p"] * (hx - px)
-        vsy = g["xy_p"] * (hy - py)
-        vsz = g["z_p"] * (hz - pz) if climb is None else -climb
+        fvx, fvy, fvz = self._hold_vel
+        vsx = g["xy_p"] * (hx - px) + fvx
+        vsy = g["xy_p"] * (hy - py) + fvy
+        vsz = g["z_p"] * (hz - pz) + fvz if climb is None else -climb
         ax = g["xy_v"] * (vsx - vx)
         ay = g["xy_v"] * (vsy - vy)
         ez = vsz - vz
@@ -627,17 +534,41 @@ class Autopilot:
             fx, fy = fx * k, fy * k
         n = math.sqrt(fx * fx + fy * fy + fz * fz)
         thrust = self.cfg.hover_mass_kg * n
-        q_sp = _attitude_from_z(fx / n, fy / n, fz / n, self._hold_yaw)
+        q_sp = attitude_from_z(fx / n, fy / n, fz / n, self._hold_yaw)
         return self._attitude_control(dt, q_sp, None, thrust)
+
+    def _move_target(self, goal: Vec3, v_xy: float, v_up: float, v_dn: float,
+                     dt: float) -> bool:
+        """Move the hold target toward ``goal`` at most at these speeds (m/s); returns
+        whether it has arrived. Used by takeoff and return."""
+        if self._hold_pos is None:
+            self._hold_pos = self.plant.s[POS]
+        hx, hy, hz = self._hold_pos
+        dx, dy, dz = goal[0] - hx, goal[1] - hy, goal[2] - hz
+        d = math.hypot(dx, dy)
+        vx = vy = 0.0
+        if d > 1e-9:
+            step = min(d, v_xy * dt)
+            vx, vy = dx / d * step / dt, dy / d * step / dt
+        vmax = v_dn if dz > 0 else v_up
+        stepz = max(-vmax * dt, min(vmax * dt, dz))
+        self._hold_pos = (hx + vx * dt, hy + vy * dt, hz + stepz)
+        self._hold_vel = (vx, vy, stepz / dt)
+        return d <= 1e-6 and abs(dz) <= 1e-6
 
     def _attitude_control(self, dt: float, q_sp: tuple[float, ...], yaw_rate: float | None,
                           thrust: float) -> tuple[float, Vec3]:
         s = self.plant.s
+        rate_sp = self._attitude_rates(q_sp, yaw_rate)
+        return thrust, self._rates_to_torque(s[OMEGA], rate_sp, dt)
+
+    def _attitude_rates(self, q_sp: tuple[float, ...], yaw_rate: float | None) -> Vec3:
+        """P on the error quaternion q^-1 q_sp, clipped to +-MAX_RATE_SP_RAD_S."""
+        s = self.plant.s
         q = rot_to_quat(s[ROT])  # type: ignore[arg-type]
         self._last_q_sp = tuple(q_sp)  # type: ignore[assignment]
-        # error quaternion q_e = q^-1 * q_sp
         w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
-        w2, x2, y2, z2 = _normalize_q(q_sp)
+        w2, x2, y2, z2 = normalize_q(q_sp)
         ew = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
         ex = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
         ey = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
@@ -646,8 +577,8 @@ class Autopilot:
         kr, kp, ky = self._gains()["att"]
         rate_sp = (sgn * kr * ex, sgn * kp * ey, sgn * ky * ez + (yaw_rate or 0.0))
         lim = MAX_RATE_SP_RAD_S
-        rate_sp = tuple(max(-lim, min(lim, r)) for r in rate_sp)  # type: ignore[assignment]
-        return thrust, self._rates_to_torque(s[OMEGA], rate_sp, dt)  # type: ignore
+        return (max(-lim, min(lim, rate_sp[0])), max(-lim, min(lim, rate_sp[1])),
+                max(-lim, min(lim, rate_sp[2])))
 
     def attitude_target(self) -> tuple[tuple[float, ...], Vec3, float]:
         """The setpoint in use now, for ATTITUDE_TARGET: (q, body rates, thrust N)."""
@@ -658,13 +589,44 @@ class Autopilot:
         return self._ctl
 
 
-def _normalize_q(q: tuple[float, ...]) -> tuple[float, float, float, float]:
+# --------------------------------------------------------------------------- quaternions
+def normalize_q(q: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """``q / |q|`` (the identity for a zero quaternion)."""
     n = math.sqrt(sum(c * c for c in q)) or 1.0
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _attitude_from_z(zx: float, zy: float, zz: float, yaw: float
-                     ) -> tuple[float, float, float, float]:
+def q_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """Hamilton product ``a b``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def q_from_axis_angle(v: Vec3) -> tuple[float, float, float, float]:
+    """Rotation of ``|v|`` about ``v``."""
+    a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if a < 1e-12:
+        return (1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2])
+    s = math.sin(0.5 * a) / a
+    return (math.cos(0.5 * a), v[0] * s, v[1] * s, v[2] * s)
+
+
+def q_to_axis_angle(q: tuple[float, ...]) -> Vec3:
+    """Rotation vector of ``q`` (shortest way)."""
+    w, x, y, z = q
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    a = 2.0 * math.atan2(n, w) / n
+    return (x * a, y * a, z * a)
+
+
+def attitude_from_z(zx: float, zy: float, zz: float, yaw: float
+                    ) -> tuple[float, float, float, float]:
     """Quaternion whose body z axis (down) is ``(zx, zy, zz)`` with heading ``yaw``."""
     cx, cy = math.cos(yaw), math.sin(yaw)
     # body y = z x x_c, normalised; body x = y x z
@@ -675,4 +637,5 @@ def _attitude_from_z(zx: float, zy: float, zz: float, yaw: float
     return rot_to_quat((xx, yx, zx, xy, yy, zy, xz, yz, zz))
 
 
-__all__ = ["Autopilot", "AutopilotConfig", "param_table", "quat_to_rot"]
+__all__ = ["Autopilot", "AutopilotConfig", "Param", "Setpoint", "attitude_from_z",
+           "make_autopilot", "param_table", "quat_to_rot"]

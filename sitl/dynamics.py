@@ -17,7 +17,9 @@ actuator's exact mean over that step. Thrust and torques are clipped to their
 limits after the lag.
 
 Events change mass, inertia or disturbance at scheduled times (cargo pick-up,
-disturbance steps) or add a disturbance for a while (gust). A ground at
+disturbance steps) or add a disturbance for a while (gust); an event may instead be timed
+from lift-off (``after_takeoff``: the first time the vehicle leaves the ground; with no
+ground, t = 0). A ground at
 ``z = ground_z_m`` (NED, so the ground is below when z is larger) holds the
 vehicle until thrust exceeds its weight.
 
@@ -48,7 +50,8 @@ OMEGA = slice(WX, WZ + 1)
 
 @dataclass(frozen=True, slots=True)
 class Event:
-    """A scheduled change of the plant at ``t_s``.
+    """A scheduled change of the plant at ``t_s`` (``after_takeoff``: ``t_s`` after the
+    lift-off).
 
     ``kind``: ``mass`` (value kg), ``inertia`` (value 3-vector kg m^2),
     ``disturbance`` (value 3-vector m/s^2, replaces b_v), or ``gust``
@@ -59,6 +62,7 @@ class Event:
     kind: str
     value: float | Vec3
     duration_s: float = 0.0
+    after_takeoff: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,6 +237,8 @@ class Plant:
     on_ground: bool = field(init=False, default=False)
     thrust_clips: int = field(init=False, default=0)
     _events: list[Event] = field(init=False, repr=False)
+    _after_takeoff: list[Event] = field(init=False, repr=False)
+    liftoff_t_s: float | None = field(init=False, default=None)
     _gusts: list[tuple[float, Vec3]] = field(init=False, repr=False)
     _lag_dt_s: float = field(init=False, repr=False, default=-1.0)
     _lag_e: float = field(init=False, repr=False, default=0.0)
@@ -243,12 +249,26 @@ class Plant:
         self.mass_kg = p.mass_kg
         self.j_kg_m2 = p.j_kg_m2
         self.b_v_m_s2 = p.b_v_m_s2
-        self._events = sorted(p.events, key=lambda e: e.t_s)
+        self._events = sorted((e for e in p.events if not e.after_takeoff),
+                              key=lambda e: e.t_s)
+        self._after_takeoff = [e for e in p.events if e.after_takeoff]
         self._gusts = []
         self.s = tuple(float(x) for x in self.s)
         self.on_ground = p.ground and self.s[PZ] >= p.ground_z_m - 1e-9
+        if self._after_takeoff and not p.ground:
+            self.lift_off(self.t_s)  # no ground: airborne from the start
         if p.motor_tau_s <= 0.0:
             self.thrust_act_n = 0.0
+
+    def lift_off(self, t_s: float) -> None:
+        """The vehicle left the ground at ``t_s`` (the first time counts): the events timed
+        from lift-off are due from now on."""
+        if self.liftoff_t_s is not None:
+            return
+        self.liftoff_t_s = t_s
+        due = [Event(t_s + e.t_s, e.kind, e.value, e.duration_s) for e in self._after_takeoff]
+        self._after_takeoff = []
+        self._events = sorted(self._events + due, key=lambda e: e.t_s)
 
     def _apply_events(self) -> None:
         while self._events and self._events[0].t_s <= self.t_s + 1e-12:
@@ -318,6 +338,8 @@ class Plant:
                     self.t_s += dt_s
                     return
                 self.on_ground = False
+                if self.liftoff_t_s is None:
+                    self.lift_off(self.t_s)
             self.s = rk4_step(self.s, dt_s, thrust, torque, self.mass_kg, self.j_kg_m2, b,
                               p.g_m_s2)
             if self.s[PZ] >= p.ground_z_m:

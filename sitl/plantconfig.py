@@ -47,6 +47,14 @@ PLANT_SCHEMA: Schema = {
         "version": Spec("str", None, nullable=True, doc="e.g. 1.13.3; default per dialect"),
         "hover_mass_kg": _f(None, 0.0, 1e4, lo_open=True, unit="kg", nullable=True),
         "params": Spec("any", {}),
+        "home_lla": Spec("vec3", None, nullable=True,
+                         doc="[lat deg, lon deg, alt m AMSL]; default: the dialect's SITL home"),
+        "statustext_gcs_only": Spec("bool", False),
+        "ardupilot": {  # ArduCopter fidelity, each on by default (sitl.ardupilot)
+            "attitude_target": Spec("bool", True),
+            "spool": Spec("bool", True),
+            "land_complete_state": Spec("bool", True),
+        },
     },
     "noise": {
         "seed": Spec("int", 0, 0, 2**31 - 1),
@@ -110,11 +118,17 @@ def _events(items: Any, file: str) -> tuple[Event, ...]:
             raise ConfigError(file, key, item, "needs exactly one of " + ", ".join(_EVENT_KINDS))
         kname = kinds[0]
         kind, vspec = _EVENT_KINDS[kname]
-        schema: Schema = {"t_s": Spec("float", REQUIRED, 0.0, 1e6, unit="s"), kname: vspec}
+        # when: t_s (sim time) or after_takeoff_s (from the first lift-off), exactly one
+        whens = [k for k in ("t_s", "after_takeoff_s") if k in item]
+        if len(whens) != 1:
+            raise ConfigError(file, key, item, "needs exactly one of t_s, after_takeoff_s")
+        when = whens[0]
+        schema: Schema = {when: Spec("float", REQUIRED, 0.0, 1e6, unit="s"), kname: vspec}
         if kind == "gust":
             schema["duration_s"] = Spec("float", REQUIRED, 0.0, 1e6, lo_open=True, unit="s")
         d = validate(item, schema, file, key + ".")
-        out.append(Event(d["t_s"], kind, d[kname], d.get("duration_s", 0.0)))
+        out.append(Event(d[when], kind, d[kname], d.get("duration_s", 0.0),
+                         after_takeoff=when == "after_takeoff_s"))
     return tuple(out)
 
 
@@ -155,7 +169,7 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
     MAVLink setpoints are normalized and the SITL scales them by these maxima.
     """
     from offboard.thrustcurve import ThrustCurve
-    from sitl.autopilot import AutopilotConfig, param_table
+    from sitl.autopilot import AutopilotConfig, known_param_names, param_table
 
     d = cfg.raw
     a = d["actuators"]
@@ -178,13 +192,16 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
         except ValueError:
             raise ConfigError(file, "autopilot.version", ap["version"],
                               "must be MAJOR.MINOR.PATCH, each 0..255") from None
-        version = parts  # type: ignore[assignment]
+        version = parts
     params = ap["params"]
     if not isinstance(params, dict):
         raise ConfigError(file, "autopilot.params", params, "must be a mapping NAME: value")
-    known = {p.name: p for p in param_table(dia, cfg.rate_loop)}
+    known = {p.name: p for p in param_table(dia, cfg.rate_loop, version, a["torque_max_nm"])}
+    others = known_param_names()  # the other dialect's (or version's): kept for it
     for name, value in params.items():
         p = known.get(name)
+        if p is None and name in others:
+            continue
         if p is None:
             import difflib
 
@@ -199,10 +216,25 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
                               f"must be a number in [{p.lo:g}, {p.hi:g}] {p.unit}".rstrip())
     tc = a["thrust_curve"]
     return AutopilotConfig(
-        dialect=dia, version=version,  # type: ignore[arg-type]
+        dialect=dia, version=version,
         thrust_curve=ThrustCurve(a["thrust_max_n"], tc["kind"], tc["quad_a"]),
         torque_max_nm=a["torque_max_nm"],
         hover_mass_kg=ap["hover_mass_kg"] or d["mass_kg"],
         rate_loop=cfg.rate_loop,
         param_overrides=tuple((k, float(v)) for k, v in params.items()),
+        home_lla=_home(ap["home_lla"], file),
+        statustext_gcs_only=ap["statustext_gcs_only"],
+        ac_attitude_target=ap["ardupilot"]["attitude_target"],
+        ac_spool=ap["ardupilot"]["spool"],
+        ac_land_complete_state=ap["ardupilot"]["land_complete_state"],
     )
+
+
+def _home(home: Any, file: str) -> tuple[float, float, float] | None:
+    if home is None:
+        return None
+    lat, lon, alt = home
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -500.0 <= alt <= 1e4):
+        raise ConfigError(file, "autopilot.home_lla", list(home),
+                          "must be [lat -90..90 deg, lon -180..180 deg, alt -500..10000 m]")
+    return (float(lat), float(lon), float(alt))

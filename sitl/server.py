@@ -9,18 +9,27 @@ MAVLink 2, sysid 1, compid 1. Every timestamp comes from sim time.
 Sockets stay on loopback unless told otherwise: a ``udpout:`` link to a loopback
 address with no ``bind`` (the ``--gcs`` stream, ``--bind none``) is bound to an
 ephemeral port on 127.0.0.1 rather than left for the kernel to bind on every
-interface at the first send.
+interface at the first send. A ``udpin:`` socket is bound exclusively (no
+``SO_REUSEADDR``) and has one peer: the address of the first datagram carrying a valid
+frame from another system than this autopilot (pymavlink's ``udpin`` would send to every
+address it ever heard from, junk included); it sends to nothing else.
 
 Time:
 
 * **Real time** (``speed`` x): the plant steps as the wall clock passes.
-* **Lockstep**: the plant advances one controller period (the ODOMETRY
-  interval the companion asked for) only after it has received the companion's
+* **Lockstep**: the plant advances one controller period (the interval the companion
+  asked for the state: ODOMETRY on PX4; on ArduCopter, which has no ODOMETRY, the
+  LOCAL_POSITION_NED + ATTITUDE_QUATERNION pair of one time_boot_ms at the
+  ATTITUDE_QUATERNION interval, sitl.streams) only after it has received the companion's
   answer to the last state it published: a setpoint (SET_ATTITUDE_TARGET with
   ``time_boot_ms`` of that state, or SET_ACTUATOR_CONTROL_TARGET with its
   ``time_usec``) or, when the companion has no setpoint to send yet, a TIMESYNC
-  request whose ``ts1`` is that state's time in ns. Until the first answer the
-  sim clock stays at 0 (the state is re-published every 0.5 s of wall time), so
+  request whose ``ts1`` is exactly that state's time in ns. No other stamp answers,
+  older or newer: the round-trip probes of a companion out of lockstep (``ts1`` its own
+  clock) advance nothing, and the SITL says so once (STATUSTEXT and stderr: "answer each
+  state (run --lockstep)"). Until the first answer the
+  sim clock stays at 0 (the state is re-published every 0.5 s of wall time, and at once
+  when a state stream is enabled), so
   a lockstep run is deterministic. If the wall-clock timeout passes first, the
   missing answer counts as setpoint loss in sim time: the SITL falls back to
   real-time pacing until answers resume.
@@ -38,7 +47,13 @@ An unsigned or wrongly signed frame is dropped and counted in
 ``rx_unsigned_rejected``, which errors_comm includes; SYS_STATUS.errors_count1
 carries it alone and errors_count2 pymavlink's count of bad signatures, and so does
 the summary line on exit. A forged frame cannot lock a genuine sender out (see
-:func:`offboard.link.connection.guard_stream_timestamps`).
+:func:`offboard.link.connection.guard_stream_timestamps`). Replays: the signing
+timestamp is kept per key in a small file (``signing_state``; by default
+:func:`offboard.link.connection.signing_state_path` of the key), written at most every
+30 s and on exit, as ArduPilot keeps it; at start the SITL signs from max(wall clock, kept
++ 1) and refuses the first frame of any stream that is not newer than that (pymavlink
+takes one up to a minute old), so a capture replayed at a restarted SITL is dropped and
+counted (``rx_replay_rejected`` too).
 
 Hot path: the two messages of every lockstep exchange, ODOMETRY out and
 SET_ATTITUDE_TARGET in, go through the app's hand-rolled codecs
@@ -54,7 +69,16 @@ transport loop, dispatch, commands, telemetry and lockstep pacing share the serv
 state and clock and are cohesive.
 
 Commands: a parameter a command does not use may be NaN (MAVSDK sends them so);
-a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED.
+a NaN or infinite parameter a command needs gets MAV_RESULT_DENIED. NAV_TAKEOFF and
+NAV_RETURN_TO_LAUNCH go to the dialect (PX4: AUTO.TAKEOFF, AUTO.RTL).
+
+Telemetry by dialect (sitl.streams): PX4's defaults, with HOME_POSITION,
+GLOBAL_POSITION_INT and GPS_RAW_INT around the home location and SYS_STATUS with the
+pre-arm bit (what MAVSDK's health wants); ArduCopter streams nothing but HEARTBEAT until
+asked, has no ODOMETRY, and takes intervals in whole milliseconds. STATUSTEXT goes out in
+50-character chunks; with ``statustext_gcs_only`` (PX4) only to links that heartbeat as a
+GCS. The default sends to every link: the app heartbeats as ONBOARD_CONTROLLER and would
+otherwise hear no text.
 """
 
 from __future__ import annotations
@@ -65,6 +89,7 @@ import os
 import random
 import signal
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -79,11 +104,15 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard.geometry import rot_to_euler, rot_to_quat
 from offboard.link import protocol as proto
 from offboard.link.connection import (
+    SigningState,
+    advance_signing_clock,
     default_busy_poll_s,
     open_connection,
     parse_datagram,
-    read_datagrams,
+    pin_peer,
+    recv_datagrams,
     setup_signing,
+    signing_state_path,
     wait_readable,
 )
 from offboard.link.fastcodec import (
@@ -103,26 +132,17 @@ from offboard.link.protocol import (
     MAV_RESULT_UNSUPPORTED,
 )
 from offboard.log import CsvLogWriter
-from sitl.autopilot import Autopilot, AutopilotConfig
+from sitl import streams
+from sitl.autopilot import AutopilotConfig, make_autopilot
 from sitl.dynamics import OMEGA, POS, ROT, VEL, Plant
 
 SYSID, COMPID = 1, 1
 AUTOPILOT_UID = 0x5317  # AUTOPILOT_VERSION.uid of this SITL
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: SYSTEM_TIME is this plus sim time
 
-# Default telemetry rates (Hz); SET_MESSAGE_INTERVAL changes them up to the physics rate.
-DEFAULT_RATES_HZ: dict[str, float] = {
-    "ODOMETRY": 50.0,
-    "LOCAL_POSITION_NED": 30.0,
-    "ATTITUDE": 30.0,
-    "ATTITUDE_QUATERNION": 50.0,
-    "HIGHRES_IMU": 50.0,
-    "ATTITUDE_TARGET": 10.0,
-    "SYS_STATUS": 1.0,
-    "EXTENDED_SYS_STATE": 5.0,
-    "SYSTEM_TIME": 1.0,
-    "HEARTBEAT": 1.0,
-}
+# Telemetry rates (Hz) by dialect: sitl.streams (PX4's defaults here; ArduCopter sends
+# nothing but HEARTBEAT until asked). SET_MESSAGE_INTERVAL changes them.
+DEFAULT_RATES_HZ: dict[str, float] = {k: v for k, v in streams.PX4_RATES_HZ.items() if v}
 MSG_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ}
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
 # With a signing key only RADIO_STATUS may come unsigned (as ArduPilot allows).
@@ -135,6 +155,9 @@ LOCKSTEP_POLL_MAX_S = 0.5
 REPUBLISH_S = 0.5
 # Real time: the longest a poll blocks, and the most physics steps per catch-up.
 REALTIME_POLL_MAX_S = 0.01
+# Said once (STATUSTEXT, at most 50 characters) to a companion whose TIMESYNC probes
+# answer no state: it is not in lockstep.
+LOCKSTEP_HINT = "lockstep SITL: answer each state (run --lockstep)"
 MAX_CATCHUP_STEPS = 200
 TRUTH_FLUSH_S = 0.1  # the truth log reaches the OS this often (wall time)
 # What SYS_STATUS reports present, enabled and healthy.
@@ -142,6 +165,8 @@ SENSORS = (proto.MAV_SYS_STATUS_SENSOR_3D_GYRO | proto.MAV_SYS_STATUS_SENSOR_3D_
            | proto.MAV_SYS_STATUS_SENSOR_3D_MAG | proto.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
            | proto.MAV_SYS_STATUS_SENSOR_GPS | proto.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
            | proto.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+# ... and, in health only, the pre-arm checks passed (PX4 main; MAVSDK's is_armable)
+PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 BATTERY_MV, BATTERY_REMAINING_PCT = 16000, 100  # SYS_STATUS: a full 4S battery
 # HIGHRES_IMU's constant fields: magnetic field (gauss), pressure (hPa), temperature (C),
 # and what it flags as updated (accelerometer, gyro, absolute pressure).
@@ -189,6 +214,9 @@ class ServerOptions:
     physics_rate_hz: float = 1000.0
     noise: Noise = field(default_factory=Noise)
     signing_key: bytes | None = None
+    # where the last signing timestamp is kept across runs: None = the key's default
+    # (offboard.link.connection.signing_state_path(key, "sitl")), "" = not kept
+    signing_state: str | None = None
     quiet: bool = False
     busy_poll_s: float | None = None  # lockstep: spin this long before blocking; None: auto
 
@@ -198,7 +226,7 @@ class SitlServer:
 
     def __init__(self, plant: Plant, ap_cfg: AutopilotConfig, opts: ServerOptions) -> None:
         self.plant = plant
-        self.ap = Autopilot(plant, ap_cfg)
+        self.ap = make_autopilot(plant, ap_cfg)
         self.opts = opts
         self.dt_us = max(1, int(round(1e6 / opts.physics_rate_hz)))
         self.t_us = 0
@@ -209,12 +237,25 @@ class SitlServer:
             "lockstep_timeouts": 0, "overruns": 0, "commands": 0, "rx_handler_errors": 0,
         }
         self._handler_errors: set[str] = set()
+        dialect = ap_cfg.dialect
         self.intervals_us: dict[str, int | None] = {
-            k: int(round(1e6 / v)) for k, v in DEFAULT_RATES_HZ.items()
+            k: None if v is None else int(round(1e6 / v))
+            for k, v in streams.default_rates(dialect).items()
         }
-        self.next_due_us: dict[str, int] = dict.fromkeys(DEFAULT_RATES_HZ, 0)
-        self._other_due_us = 0  # earliest due time of the streams other than ODOMETRY
+        self.next_due_us: dict[str, int] = dict.fromkeys(self.intervals_us, 0)
+        # the state published in lockstep: its first stream is the clock (sitl.streams)
+        self.state_streams = streams.STATE_STREAMS[dialect]
+        self._once = list(streams.SENT_ONCE[dialect])  # sent with the first telemetry
+        self._gcs_links: dict[int, float] = {}  # PX4 text gating: link -> last GCS heartbeat
+        self._texts: list[tuple[float, int, str]] = []  # (sim time, severity, text) to send
+        self._text_id = 0
+        self._state_dirty = False  # lockstep: a state stream was (re)enabled, publish again
+        self._other_due_us = 0  # earliest due time of the streams other than the state
         self.conns: list[Any] = []
+        self.signing_state: SigningState | None = None
+        if opts.signing_key and opts.signing_state != "":
+            self.signing_state = SigningState(opts.signing_state
+                                              or signing_state_path(opts.signing_key, "sitl"))
         self.main = self._open(opts.url, opts.bind)
         if opts.gcs_url:
             self._open(opts.gcs_url, None)
@@ -234,6 +275,7 @@ class SitlServer:
         self._token_us: int | None = None  # newest answered state time
         self._published_us: int | None = None
         self._engaged = False
+        self._told_lockstep = False  # the STATUSTEXT for a companion not in lockstep, once
         self._degraded = False
         self._stop = False
         self.companion: tuple[int, int] | None = None
@@ -242,12 +284,21 @@ class SitlServer:
     def _open(self, url: str, bind: str | None) -> Any:
         # A udpout left unbound would be bound to every interface at the first send, and
         # every datagram read is obeyed: open_connection binds it to loopback.
+        # A udpin has no peer until a companion's valid frame names one (pin_peer in poll):
+        # a datagram's sender never becomes a destination by itself.
         conn = open_connection(url, SYSID, COMPID, bind)
         if self.opts.signing_key:
+            # every stream's first frame must be newer than this start, itself above the
+            # timestamp kept from the last run: a capture replayed after a restart is refused
             setup_signing(conn, self.opts.signing_key, self.counters,
-                          allow_unsigned=UNSIGNED_OK)
+                          allow_unsigned=UNSIGNED_OK, state=self.signing_state,
+                          replay_floor=True)
         self.conns.append(conn)
         return conn
+
+    def signing_stamp(self) -> int:
+        """The highest signing timestamp sent or accepted on any link (what is kept)."""
+        return max(int(c.mav.signing.timestamp) for c in self.conns)
 
     def bad_signatures(self) -> int:
         """Frames whose signature failed the check (pymavlink's count, every link)."""
@@ -261,6 +312,8 @@ class SitlServer:
 
     def send(self, msg: Any) -> None:
         """Pack once, write to every connection."""
+        if self.opts.signing_key:
+            advance_signing_clock(self.mav)
         self.send_frame(msg.pack(self.mav))
 
     def send_frame(self, buf: bytes) -> None:
@@ -280,13 +333,19 @@ class SitlServer:
             wait_readable(self._fds, timeout_s)
         fast = self._fast
         counters = self.counters
+        if self.signing_state is not None and self.signing_state.due():
+            self.signing_state.save(self.signing_stamp())
         for c in self.conns:
             udp = isinstance(c, mavutil.mavudp)
             mav = c.mav
-            for data in read_datagrams(c, udp, MAX_READS_PER_POLL):
+            unpinned = udp and c.udp_server and not c.clients  # a udpin without its peer
+            for data, addr in recv_datagrams(c, udp, MAX_READS_PER_POLL):
                 if fast and udp and len(data) > FRAME_OVERHEAD and data[7] == _SAT_ID_LO:
                     sp = decode_attitude_target(data)
                     if sp is not None:
+                        if unpinned and (data[5], data[6]) != (SYSID, COMPID):
+                            pin_peer(c, addr)
+                            unpinned = False
                         counters["rx_msgs"] += 1
                         self._attitude_target(*sp)
                         if answer_to is not None and self._answered(answer_to):
@@ -296,6 +355,13 @@ class SitlServer:
                 msgs, dropped = parse_datagram(mav, data, udp, count_leftover_after_error=True)
                 if dropped:
                     counters["rx_bad_frame"] += dropped
+                if unpinned:  # the first companion (not this autopilot) with a valid frame
+                    for m in msgs:
+                        if m.get_type() != "BAD_DATA" and (
+                                m.get_srcSystem(), m.get_srcComponent()) != (SYSID, COMPID):
+                            pin_peer(c, addr)
+                            unpinned = False
+                            break
                 for m in msgs:
                     self._dispatch(m, c)
                 if answer_to is not None and self._answered(answer_to):
@@ -326,6 +392,7 @@ class SitlServer:
             else:
                 self.counters["rx_ignored"] += 1
             return
+        self._rx_conn = conn
         try:
             h(self, m)
         except (ValueError, TypeError, OverflowError, IndexError):
@@ -348,6 +415,9 @@ class SitlServer:
     def _on_heartbeat(self, m: Any) -> None:
         if m.get_srcSystem() != SYSID or m.get_srcComponent() != COMPID:
             self.companion = (m.get_srcSystem(), m.get_srcComponent())
+            self.ap.on_heartbeat(self._now_s(), m.get_srcSystem(), m.type)
+            if m.type == streams.MAV_TYPE_GCS:  # PX4: this link now gets STATUSTEXT
+                self._gcs_links[id(self._rx_conn)] = self._now_s()
 
     def _on_command(self, m: Any) -> None:
         if not self._for_us(m):
@@ -384,11 +454,21 @@ class SitlServer:
             return ap.land(t)
         if cmd == proto.MAV_CMD_NAV_LOITER_UNLIM:
             return ap.set_mode(t, proto.hold_mode_of(ap.cfg.dialect)[1], "commanded")
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:  # param7: altitude AMSL, NaN: the default
+            r = ap.takeoff(t, p[6])
+            return MAV_RESULT_UNSUPPORTED if r is None else r
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            r = ap.return_to_launch(t)
+            return MAV_RESULT_UNSUPPORTED if r is None else r
         if cmd == proto.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self.set_interval(int(p[0]), p[1])
         if cmd == proto.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int(p[0])
             name = MSG_NAMES.get(mid)
+            if name is not None and name not in self.intervals_us:
+                # ArduCopter's handle_command_get_message_interval: no ap_message
+                self.send(self.mav.message_interval_encode(mid, 0))  # "not available"
+                return proto.MAV_RESULT_FAILED
             if name is None:
                 return MAV_RESULT_DENIED
             iv = self.intervals_us[name]
@@ -404,6 +484,8 @@ class SitlServer:
         """SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default, else any interval
         no shorter than the physics step (rounded to whole steps)."""
         name = MSG_NAMES.get(msg_id)
+        if self.ap.cfg.dialect == "ardupilot":
+            return self._set_interval_ardupilot(msg_id, name, interval_us)
         if name is None or not math.isfinite(interval_us):
             return MAV_RESULT_DENIED
         if interval_us < 0:
@@ -419,6 +501,36 @@ class SitlServer:
         self.intervals_us[name] = iv
         self.next_due_us[name] = self.t_us
         self._other_due_us = 0
+        self._state_dirty = self._state_dirty or name in self.state_streams
+        return MAV_RESULT_ACCEPTED
+
+    def _set_interval_ardupilot(self, msg_id: int, name: str | None, interval_us: float) -> int:
+        """GCS_MAVLINK::set_message_interval: no ap_message (ODOMETRY) DENIED with a text
+        (SITL builds); whole milliseconds; -1 off, 0 the default (off: nothing streams by
+        default); faster than 3 ms DENIED with a text (4.7+, cap_message_interval at a
+        400 Hz loop) or capped to 3 ms (4.5). Streams of one interval are sent in the same
+        physics steps (due times on whole multiples of it)."""
+        if name is None or name not in self.intervals_us:
+            self.ap.say(proto.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id})")
+            return MAV_RESULT_DENIED
+        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return MAV_RESULT_DENIED
+        if interval_us <= 0:
+            self.intervals_us[name] = None if name != "HEARTBEAT" else 1_000_000
+            self._other_due_us = 0
+            return MAV_RESULT_ACCEPTED
+        ms = max(1, min(60000, int(interval_us) // 1000))
+        if ms < streams.ARDUPILOT_MIN_INTERVAL_MS:
+            if self.ap.version_at_least(4, 7, 0):
+                self.ap.say(proto.MAV_SEVERITY_INFO, f"Requested rate for message ID "
+                             f"{msg_id} too fast. Increase SCHED_LOOP_RATE")
+                return MAV_RESULT_DENIED
+            ms = streams.ARDUPILOT_MIN_INTERVAL_MS
+        iv = max(self.dt_us, int(round(ms * 1000 / self.dt_us)) * self.dt_us)
+        self.intervals_us[name] = iv
+        self.next_due_us[name] = (self.t_us // iv + 1) * iv  # the next whole multiple
+        self._other_due_us = 0
+        self._state_dirty = self._state_dirty or name in self.state_streams
         return MAV_RESULT_ACCEPTED
 
     def request_message(self, msg_id: int) -> int:
@@ -427,14 +539,37 @@ class SitlServer:
             self.send_autopilot_version()
             return MAV_RESULT_ACCEPTED
         name = MSG_NAMES.get(msg_id)
+        if name is not None and name not in self.intervals_us:
+            return proto.MAV_RESULT_FAILED  # ArduCopter: no ap_message (ODOMETRY)
         if name is None:
             return MAV_RESULT_DENIED
         self._send_stream(name)
         return MAV_RESULT_ACCEPTED
 
-    def _token(self, stamp_us: int) -> None:
-        if self._token_us is None or stamp_us > self._token_us:
-            self._token_us = stamp_us
+    def _token(self, stamp_us: int, ms: bool = False) -> bool:
+        """Lockstep: whether ``stamp_us`` answers the state last published (its time exactly;
+        with ``ms``, in whole milliseconds, as SET_ATTITUDE_TARGET carries it), and if so
+        note it answered. Any other stamp, older or newer, advances nothing: a stamp from
+        the future (a round-trip probe's clock) would let the SITL run ahead unheard."""
+        pub = self._published_us
+        if pub is None or stamp_us != (pub // 1000 * 1000 if ms else pub):
+            return False
+        self._token_us = pub
+        return True
+
+    def _not_an_answer(self, ts1_ns: int) -> None:
+        """A TIMESYNC request that answers no state: a companion that is not in lockstep
+        (its round-trip probe, ts1 its own clock). Counted; said once in a STATUSTEXT."""
+        self.counters["lockstep_non_answers"] = self.counters.get("lockstep_non_answers", 0) + 1
+        pub = self._published_us or 0
+        if self._told_lockstep or (ts1_ns % 1000 == 0 and ts1_ns <= pub * 1000):
+            return  # a late answer to an earlier state is no probe
+        self._told_lockstep = True
+        text = LOCKSTEP_HINT
+        self.send(self.mav.statustext_encode(proto.MAV_SEVERITY_ERROR, text.encode()))
+        if not self.opts.quiet:
+            print(f"offboard sitl: {text} (TIMESYNC probes, not answers)", file=sys.stderr,
+                  flush=True)
 
     def _on_attitude_target(self, m: Any) -> None:
         self._attitude_target(m.time_boot_ms, tuple(m.q),
@@ -453,7 +588,7 @@ class SitlServer:
             self.counters["rx_nonfinite"] += 1
             return
         self.ap.handle_attitude_target(self._now_s(), type_mask, q, rates, thrust)
-        self._token(time_boot_ms * 1000)
+        self._token(time_boot_ms * 1000, ms=True)
 
     def _on_actuator_target(self, m: Any) -> None:
         if not self._for_us(m):
@@ -469,7 +604,8 @@ class SitlServer:
         if m.tc1 == 0:
             now_ns = self.t_us * 1000
             self.send(self.mav.timesync_encode(now_ns, m.ts1))
-            self._token(m.ts1 // 1000)
+            if not (m.ts1 % 1000 == 0 and self._token(m.ts1 // 1000)) and self.opts.lockstep:
+                self._not_an_answer(m.ts1)
 
     def _on_param_request_list(self, m: Any) -> None:
         if self._for_us(m):
@@ -490,16 +626,29 @@ class SitlServer:
         if not self._for_us(m):
             return
         name = _param_id(m.param_id)
-        self.ap.param_set(name, float(m.param_value))
+        value = float(m.param_value)
+        if self._bytewise and any(n == name and i for n, _, i in self.ap.param_list()):
+            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+        self.ap.param_set(name, value)
         for i, (n, value, is_int) in enumerate(self.ap.param_list()):
             if n == name:
                 self._send_param(n, value, is_int, i)  # echo: new value, or old if refused
                 return
 
+    @property
+    def _bytewise(self) -> bool:
+        """PX4 carries INT32 parameters bytewise in PARAM_VALUE's float (its
+        MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE; verified: COM_OBL_RC_ACT 5 reads
+        7.0e-45); ArduPilot casts them (PARAM_ENCODE_C_CAST)."""
+        return self.ap.cfg.dialect == "px4"
+
     def _send_param(self, name: str, value: float, is_int: bool, index: int) -> None:
         ptype = proto.MAV_PARAM_TYPE_INT32 if is_int else proto.MAV_PARAM_TYPE_REAL32
         count = len(self.ap.params)
-        self.send(self.mav.param_value_encode(name.encode(), float(value), ptype, count, index))
+        v = float(value)
+        if is_int and self._bytewise:
+            v = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.send(self.mav.param_value_encode(name.encode(), v, ptype, count, index))
 
     _handlers: ClassVar[dict[str, Any]] = {
         "HEARTBEAT": _on_heartbeat,
@@ -540,7 +689,8 @@ class SitlServer:
         if name == "SYS_STATUS":
             sensors = SENSORS
             self.send(self.mav.sys_status_encode(
-                sensors, sensors, sensors, 0, BATTERY_MV, -1, BATTERY_REMAINING_PCT, 0,
+                sensors, sensors, sensors | PREARM_CHECK, 0, BATTERY_MV, -1,
+                BATTERY_REMAINING_PCT, 0,
                 min(self.comm_errors(), 65535),
                 min(self.counters["rx_unsigned_rejected"], 65535),
                 min(self.bad_signatures(), 65535), 0, 0))
@@ -557,6 +707,11 @@ class SitlServer:
             self.send(self.mav.attitude_target_encode(t_ms, 0, list(q), *rates, u))
             return
         pos, vel, rot, om = self._state()
+        if name in ("HOME_POSITION", "GLOBAL_POSITION_INT", "GPS_RAW_INT"):
+            self._send_geodetic(name, t_ms, pos, vel, rot)
+            return
+        if name == self.state_streams[0]:
+            self._published_us = self.t_us  # the lockstep state: this stamp answers it
         if name == "ODOMETRY":
             q = rot_to_quat(rot)  # type: ignore[arg-type]
             # velocity in the child frame (body FRD), as MAVLink specifies and PX4 sends
@@ -572,7 +727,6 @@ class SitlServer:
                     self.t_us, ODOMETRY_FRAME, ODOMETRY_CHILD_FRAME,
                     pos[0], pos[1], pos[2], list(q), vb[0], vb[1], vb[2], om[0], om[1], om[2],
                     nan21, nan21, 0, ODOMETRY_ESTIMATOR, ODOMETRY_QUALITY))
-            self._published_us = self.t_us
         elif name == "LOCAL_POSITION_NED":
             self.send(self.mav.local_position_ned_encode(t_ms, *pos, *vel))
         elif name == "ATTITUDE":
@@ -598,6 +752,35 @@ class SitlServer:
                                                   IMU_PRESSURE_HPA, 0.0, -pos[2],
                                                   IMU_TEMPERATURE_C, IMU_FIELDS))
 
+    def _send_geodetic(self, name: str, t_ms: int, pos: tuple[float, ...],
+                       vel: tuple[float, ...], rot: tuple[float, ...]) -> None:
+        """HOME_POSITION (home where last armed), GLOBAL_POSITION_INT and GPS_RAW_INT (a 3D
+        fix) from NED around the home location (sitl.streams), as MAVSDK's health wants."""
+        home = streams.home_lla(self.ap.cfg)
+        if name == "HOME_POSITION":
+            hn = self.ap.home_ned
+            lat, lon, alt = streams.ned_to_lla(home, hn)
+            self.send(self.mav.home_position_encode(
+                int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                hn[0], hn[1], hn[2], [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.t_us))
+            return
+        lat, lon, alt = streams.ned_to_lla(home, pos)
+        if name == "GLOBAL_POSITION_INT":
+            up = self.ap.home_ned[2] - pos[2]
+            hdg = int(round(math.degrees(math.atan2(rot[3], rot[0])) * 100)) % 36000
+            self.send(self.mav.global_position_int_encode(
+                t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                int(round(up * 1000)), *(max(-32767, min(32767, int(round(v * 100))))
+                                         for v in vel), hdg))
+            return
+        speed = math.hypot(vel[0], vel[1])
+        cog = int(round(math.degrees(math.atan2(vel[1], vel[0])) * 100)) % 36000 \
+            if speed > 0.1 else 65535
+        self.send(self.mav.gps_raw_int_encode(
+            self.t_us, streams.GPS_FIX_3D, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), streams.GPS_EPH_CM, streams.GPS_EPH_CM,
+            int(round(speed * 100)), cog, streams.GPS_SATELLITES))
+
     def send_heartbeat(self) -> None:
         """HEARTBEAT: QUADROTOR, the dialect's autopilot id and custom mode."""
         ap = self.ap
@@ -610,35 +793,85 @@ class SitlServer:
                 | proto.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | proto.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
                 | proto.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | proto.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+                | proto.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self._bytewise
+                   else mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST))
         self.send(self.mav.autopilot_version_encode(
             caps, self.ap.version_int(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, AUTOPILOT_UID))
 
-    def _telemetry_due(self, include_odometry: bool = True) -> None:
-        """Send every stream that is due (ODOMETRY only with ``include_odometry``)."""
+    def _telemetry_due(self, include_state: bool = True) -> None:
+        """Send every stream that is due (the lockstep state only with ``include_state``),
+        and the autopilot's texts."""
         t = self.t_us
-        if t < self._other_due_us and not self.ap.messages:  # the common case: nothing due
-            if not include_odometry:
+        clock = self.state_streams[0]
+        if t < self._other_due_us and not self.ap.messages and not self._texts:
+            if not include_state:  # the common case: nothing due
                 return
-            if self.intervals_us["ODOMETRY"] is None or self.next_due_us["ODOMETRY"] > t:
+            if self.intervals_us[clock] is None or self.next_due_us[clock] > t:
                 return
+        if self._once:  # ArduCopter: HOME_POSITION once, unasked
+            for name in self._once:
+                self._send_stream(name)
+            self._once = []
         nxt = 1 << 62
         for name, iv in self.intervals_us.items():
             if iv is None:
                 continue
-            odo = name == "ODOMETRY"
-            if odo and not include_odometry:
+            st = name in self.state_streams
+            if st and not include_state:
                 continue
             if self.next_due_us[name] <= t:
                 self._send_stream(name)
                 nd = self.next_due_us[name] + iv
                 self.next_due_us[name] = nd if nd > t else t + iv
-            if not odo and self.next_due_us[name] < nxt:
+            if not st and self.next_due_us[name] < nxt:
                 nxt = self.next_due_us[name]
         self._other_due_us = nxt
+        if self.ap.messages or self._texts:
+            self._send_texts()
+
+    def _publish_state(self) -> None:
+        """Lockstep: the state now, companions first and the clock stream last
+        (sitl.streams.STATE_STREAMS), whatever their own due times."""
+        for name in reversed(self.state_streams):
+            if self.intervals_us[name] is not None:
+                self._send_stream(name)
+        self._state_dirty = False
+
+    def _send_texts(self) -> None:
+        """STATUSTEXT in 50-character chunks (id, chunk_seq). With
+        ``statustext_gcs_only`` (PX4's MavlinkStreamStatustext: only to a link that sent a
+        GCS HEARTBEAT within 2.5 s) texts wait for such a link, at most 5 s."""
+        now = self._now_s()
         while self.ap.messages:
             sev, text = self.ap.messages.pop(0)
-            self.send(self.mav.statustext_encode(sev, text.encode()))
+            self._texts.append((now, sev, text))
+        conns: list[Any] | None = None
+        if self.ap.cfg.statustext_gcs_only:
+            conns = [c for c in self.conns if now - self._gcs_links.get(id(c), -1e9)
+                     <= streams.GCS_HEARTBEAT_TIMEOUT_S]
+            self._texts = [x for x in self._texts if now - x[0] < streams.TEXT_STALE_S]
+            if not conns:
+                return
+        for _, sev, text in self._texts:
+            self._text_id = self._text_id % 65535 + 1
+            for i, chunk in enumerate(streams.text_chunks(text)):
+                self._send_to(self.mav.statustext_encode(sev, chunk, self._text_id, i), conns)
+        self._texts = []
+
+    def _send_to(self, msg: Any, conns: list[Any] | None) -> None:
+        """``send`` to some links only (None: every link)."""
+        if conns is None:
+            self.send(msg)
+            return
+        if self.opts.signing_key:
+            advance_signing_clock(self.mav)
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        for c in conns:
+            with contextlib.suppress(OSError):
+                c.write(buf)
+        self.counters["tx_msgs"] += 1
 
     # ------------------------------------------------------------------ stepping
     def physics_step(self) -> None:
@@ -714,7 +947,8 @@ class SitlServer:
             self.poll(max(0.0, min(wait, REALTIME_POLL_MAX_S)))
 
     def _period_us(self) -> int:
-        iv = self.intervals_us.get("ODOMETRY")
+        """The lockstep period: the interval of the state's clock stream (sitl.streams)."""
+        iv = self.intervals_us.get(self.state_streams[0])
         return iv if iv else int(round(1e6 / DEFAULT_RATES_HZ["ODOMETRY"]))
 
     def _run_lockstep(self) -> None:
@@ -731,9 +965,9 @@ class SitlServer:
                 while self.t_us < end:
                     self.physics_step()
                     if self.t_us < end:
-                        self._telemetry_due(include_odometry=False)
-                self.next_due_us["ODOMETRY"] = self.t_us  # publish the state of the new period
-                self._telemetry_due()
+                        self._telemetry_due(include_state=False)
+                self._publish_state()  # the state of the new period, then what else is due
+                self._telemetry_due(include_state=False)
                 last_pub_wall = time.monotonic()
                 self._drain_truth()  # while the companion computes its answer
                 continue
@@ -745,9 +979,10 @@ class SitlServer:
                 continue
             waited = time.monotonic() - wait_start
             if not self._engaged:
-                if time.monotonic() - last_pub_wall >= REPUBLISH_S:
+                # re-publish the frozen state, at once when a state stream was just enabled
+                if self._state_dirty or time.monotonic() - last_pub_wall >= REPUBLISH_S:
                     self.send_heartbeat()
-                    self._send_stream("ODOMETRY")  # re-publish the frozen state
+                    self._publish_state()
                     last_pub_wall = time.monotonic()
                 continue
             if waited >= timeout or time.monotonic() - last_pub_wall >= timeout:
@@ -767,10 +1002,12 @@ class SitlServer:
         return False
 
     def close(self) -> None:
-        """Flush the truth log and close the sockets."""
+        """Flush the truth log, keep the signing timestamp and close the sockets."""
         if self.truth is not None:
             self._drain_truth()
             self.truth.close()
+        if self.signing_state is not None:
+            self.signing_state.save(self.signing_stamp())
         for c in self.conns:
             with contextlib.suppress(OSError):
                 c.close()

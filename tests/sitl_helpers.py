@@ -11,7 +11,10 @@
   of the other streams). Waits look in that record; nothing is thrown away.
   On every new ODOMETRY it answers with the setpoint of :attr:`MavClient.setpoint`
   (a callable) if one is set, else, in lockstep, with a TIMESYNC token, so a
-  lockstep SITL keeps stepping while a test waits.
+  lockstep SITL keeps stepping while a test waits. Against ArduCopter (no ODOMETRY) the
+  state is the LOCAL_POSITION_NED + ATTITUDE_QUATERNION pair of one ``time_boot_ms``,
+  filed as a :class:`PairState` under ``"STATE"`` (:attr:`MavClient.state_type`) and
+  answered the same way; :func:`sitl_pool` asks for the pair.
 * :func:`sitl_pool` is the body of the ``sitl`` fixture of the test modules.
 
 Every wait takes an explicit wall-clock timeout.
@@ -114,6 +117,28 @@ class Rx:
         return math.nan if self.sim_us is None else self.sim_us * 1e-6
 
 
+@dataclass
+class PairState:
+    """ArduCopter's state (LOCAL_POSITION_NED + ATTITUDE_QUATERNION of one time_boot_ms)
+    with ODOMETRY's field names, so a setpoint function reads either. The velocity is NED
+    (ODOMETRY's is body FRD)."""
+
+    time_usec: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    q: tuple[float, float, float, float]
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+
+    def get_type(self) -> str:
+        return "STATE"
+
+
 # A setpoint source: ODOMETRY message -> (type_mask, q, (p, q, r), thrust) or None.
 Setpoint = tuple[int, tuple[float, float, float, float], tuple[float, float, float], float]
 SetpointFn = Callable[[Any], "Setpoint | None"]
@@ -130,6 +155,13 @@ class MavClient:
         self.mav = self.conn.mav
         self.mav.robust_parsing = True
         self.sock: socket.socket = self.conn.port
+        # a loaded 2-core machine may leave this process off the CPU for 100 ms: room for
+        # that much telemetry (SO_RCVBUFFORCE where allowed, else up to rmem_max)
+        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+            if opt is not None:
+                with contextlib.suppress(OSError):
+                    self.sock.setsockopt(socket.SOL_SOCKET, opt, 4 << 20)
+                    break
         self.lockstep = lockstep
         self.rx: list[Rx] = []
         self.by_type: dict[str, list[Rx]] = {}
@@ -141,6 +173,12 @@ class MavClient:
         self.bad = 0
         self._hb_wall = 0.0
         self.process: SitlProcess | None = None  # for diagnostics
+        self.state_type = "ODOMETRY"  # "STATE" against ArduCopter (pair_states)
+        self._pair: dict[str, Any] = {}
+
+    def pair_states(self) -> None:
+        """Take the state from LOCAL_POSITION_NED + ATTITUDE_QUATERNION (ArduCopter)."""
+        self.state_type = "STATE"
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -191,8 +229,20 @@ class MavClient:
         rx = Rx(len(self.rx), time.monotonic(), self.sim_us, m)
         self.rx.append(rx)
         self.by_type.setdefault(t, []).append(rx)
-        if t == "ODOMETRY":
+        if t == "ODOMETRY" and self.state_type == "ODOMETRY":
             self._answer(m)
+        elif self.state_type == "STATE" and t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+            self._pair[t] = m
+            a, p = self._pair.get("ATTITUDE_QUATERNION"), self._pair.get("LOCAL_POSITION_NED")
+            if a is not None and p is not None and a.time_boot_ms == p.time_boot_ms:
+                self._pair = {}
+                st = PairState(a.time_boot_ms * 1000, p.x, p.y, p.z, p.vx, p.vy, p.vz,
+                               (a.q1, a.q2, a.q3, a.q4), a.rollspeed, a.pitchspeed,
+                               a.yawspeed)
+                srx = Rx(len(self.rx), time.monotonic(), self.sim_us, st)
+                self.rx.append(srx)
+                self.by_type.setdefault("STATE", []).append(srx)
+                self._answer(st)
 
     def _stamp(self, us: int) -> None:
         if self.sim_us is None or us > self.sim_us:
@@ -336,7 +386,20 @@ class MavClient:
         return px4_mode(self.heartbeat_now().custom_mode)
 
     def odometry(self) -> Any:
-        return self.latest("ODOMETRY")
+        """The newest state: ODOMETRY, or against ArduCopter the paired state."""
+        return self.latest(self.state_type)
+
+    def request_state(self, hz: float = 50.0) -> None:
+        """ArduCopter streams nothing until asked: the state pair (and EXTENDED_SYS_STATE,
+        SYSTEM_TIME) at ``hz``."""
+        self.pair_states()
+        iv = 1e6 / hz
+        for mid in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
+            assert self.set_interval(mid, iv) == ACCEPTED
+        for mid in (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME):
+            assert self.set_interval(mid, 200000) == ACCEPTED
+        self.wait("STATE", since=0, timeout=10)
 
     def prime(self, sp: Setpoint, sim_s: float = 1.3, timeout: float = 20.0) -> None:
         """Stream ``sp`` on every ODOMETRY for ``sim_s`` of sim time."""
@@ -344,13 +407,36 @@ class MavClient:
         self.run_sim(sim_s, timeout=timeout)
 
     def takeoff_offboard(self, thrust: float = 0.4, climb_s: float = 1.5,
-                         timeout: float = 20.0) -> None:
+                         timeout: float = 20.0, prime_s: float = 1.3) -> None:
         """PX4: prime rate setpoints, OFFBOARD, arm, climb with ``thrust`` for ``climb_s``."""
         sp: Setpoint = (ATT_IGN | YAW_RATE_IGN, LEVEL_Q, (0.0, 0.0, 0.0), thrust)
-        self.prime(sp, timeout=timeout)
+        self.prime(sp, sim_s=prime_s, timeout=timeout)
         assert self.set_mode(*OFFBOARD) == ACCEPTED
         assert self.arm() == ACCEPTED
         self.run_sim(climb_s, timeout=timeout)
+
+
+def write_plant(path: Path, *, version: str | None = None, params: dict | None = None,
+                ardupilot: dict | None = None, events: list | None = None,
+                **autopilot: Any) -> Path:
+    """The demo plant with its autopilot (version, parameters, ArduCopter switches, other
+    ``autopilot.*`` keys) or events changed, written to ``path``; returns it."""
+    import yaml
+
+    d = yaml.safe_load(DEMO_PLANT.read_text())
+    ap = d.setdefault("autopilot", {})
+    if version is not None:
+        ap["version"] = version
+    if params is not None:
+        ap.setdefault("params", {}).update(params)
+    if ardupilot is not None:
+        ap.setdefault("ardupilot", {}).update(ardupilot)
+    ap.update(autopilot)
+    if events is not None:
+        d["events"] = events
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    return path
 
 
 def rate_sp(p: float, q: float, r: float, thrust: float, mask: int = ATT_IGN) -> Setpoint:
@@ -460,11 +546,15 @@ def sitl_pool(workdir: Path) -> Iterator[Callable[..., SitlProcess]]:
     """Yield ``start(**kw) -> SitlProcess`` (first HEARTBEAT received); stop them all after."""
     procs: list[SitlProcess] = []
 
-    def start(*, wait_heartbeat: bool = True, **kw: Any) -> SitlProcess:
+    def start(*, wait_heartbeat: bool = True, state_hz: float | None = 50.0,
+              **kw: Any) -> SitlProcess:
+        """``state_hz``: against ArduCopter, ask for the state at this rate (None: not)."""
         p = SitlProcess(workdir, **kw)
         procs.append(p)
         if wait_heartbeat:
             p.client.wait("HEARTBEAT", timeout=15.0, since=0)
+            if kw.get("autopilot") == "ardupilot" and state_hz is not None:
+                p.client.request_state(state_hz)
         return p
 
     try:

@@ -212,7 +212,9 @@ class Flight:
             now_s=self.now, heartbeat=ap.heartbeat() if self.hb_rx is not None else None,
             heartbeat_rx_s=self.hb_rx, autopilot_version=ap.version, acks=tuple(ap.acks),
             param_values=dict(ap.param_out), state_time_s=self.state_t,
-            state_rx_s=self.state_rx, pos_ned_m=(0.0, 0.0, 0.0) if self.state_t else None,
+            state_rx_s=self.state_rx,
+            pos_ned_m=((0.0, 0.0, -1.0 if ap.landed_state == 2 else 0.0) if self.state_t
+                       else None),
             yaw_rad=0.0, landed_state=ap.landed_state, interrupt_requested=self.interrupt,
             safety_violation=self.violation, state_rate_hz=self.state_rate_hz,
         )
@@ -313,9 +315,10 @@ def test_full_flight(tmp_path: Path, ok_report: Any, dialect: str) -> None:
     ivals = {(a.msg_id, a.interval_us) for a in f.sent(SetMessageInterval)}
     if dialect == "px4":  # ODOMETRY at the rate, landed state, unused streams off
         assert ivals == {(331, 4000), (245, 100000), (30, -1), (31, -1), (32, -1), (105, -1),
-                         (83, -1)}
+                         (83, -1), (33, -1), (24, -1)}
     else:  # ArduCopter has no ODOMETRY: attitude + local position, never switched off
-        assert ivals == {(31, 4000), (32, 4000), (245, 100000), (30, -1), (105, -1), (83, -1)}
+        assert ivals == {(31, 4000), (32, 4000), (245, 100000), (30, -1), (105, -1), (83, -1),
+                         (33, -1), (24, -1)}
     assert f.sent(RequestMessage)[0].msg_id == 148
     assert f.fsm.autopilot_version is not None
     modes = [a for a in f.sent(SendSetMode)]
@@ -479,7 +482,7 @@ def test_stream_request_denied_is_a_warning(tmp_path: Path, ok_report: Any) -> N
     f.ap.answers[511] = MAV_RESULT_DENIED
     f.until_phase(Phase.PRIME)
     warn = [e for s in f.steps for e in s.events if "SET_MESSAGE_INTERVAL" in e]
-    assert len(warn) == 7 and all("DENIED" in w for w in warn)
+    assert len(warn) == 9 and all("DENIED" in w for w in warn)
 
 
 def test_no_state_times_out(tmp_path: Path, ok_report: Any) -> None:

@@ -366,7 +366,11 @@ def test_without_signing_a_rogue_takes_the_vehicle(tmp_path: Path, what: str) ->
     assert "unsigned rejected 0, bad signature 0" in f.sitl_stderr
 
 
-def test_without_signing_a_forged_heartbeat_fools_the_app(tmp_path: Path) -> None:
+def test_without_signing_a_forged_heartbeat_from_elsewhere_is_ignored(tmp_path: Path) -> None:
+    """A forged "disarmed" HEARTBEAT with the autopilot's ids once fooled the app (it gave up
+    in the air, the vehicle still armed). The link now pins its peer: a datagram from any
+    other address is dropped and counted (rx_foreign), so the flight completes. (From the
+    autopilot's own address only signing helps; see the next test.)"""
     conns: list[Any] = []
 
     def attack(app_port: int, sitl_port: int) -> Attack:
@@ -380,13 +384,8 @@ def test_without_signing_a_forged_heartbeat_fools_the_app(tmp_path: Path) -> Non
         for c in conns:
             c.close()
     assert f.bursts
-    assert f.code != 0 and f.summary["exit_reason"].startswith("disarmed in flight")
-    # the vehicle itself was never disarmed: the app believed a lie (the lockstep SITL
-    # stops stepping as soon as the app gives up, so look from just before the lie on)
-    tr = f.truth
-    air = _airborne(tr, f.bursts[0] - 0.5)
-    assert air and tr["t_s"][air[-1]] >= f.bursts[0] - 0.02
-    assert all(tr["armed"][i] == 1 for i in air)
+    assert f.code == 0 and f.summary["exit_reason"].startswith("completed"), f.summary
+    assert f.summary["link_counters"]["rx_foreign"] >= 1
 
 
 _SUMMARY = re.compile(r"unsigned rejected (\d+), bad signature (\d+)")

@@ -32,7 +32,6 @@ from sitl_helpers import (
     SITL_COMP,
     SITL_SYS,
     TEMPORARILY_REJECTED,
-    THRUST_IGN,
     UNSUPPORTED,
     YAW_RATE_IGN,
     MavClient,
@@ -127,7 +126,8 @@ def test_ardupilot_identity(sitl: Any) -> None:
     assert c.set_mode(AC_GUIDED_NOGPS) == ACCEPTED
     assert c.arm() == ACCEPTED
     m = c.heartbeat_now()
-    assert _armed(m) and m.custom_mode == AC_GUIDED_NOGPS and m.system_status == ACTIVE
+    # armed on the ground: STANDBY while landed (GCS_MAVLINK_Copter::vehicle_system_status)
+    assert _armed(m) and m.custom_mode == AC_GUIDED_NOGPS and m.system_status == STANDBY
     mark = c.mark
     assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148) == ACCEPTED
     v = c.wait("AUTOPILOT_VERSION", since=mark, timeout=5).msg
@@ -196,10 +196,11 @@ def test_px4_commands_and_acks(sitl: Any, use_int: bool) -> None:
     assert c.collect("ODOMETRY", since=mark) == []
     assert c.set_interval(ODOMETRY_ID, 0, **kw) == ACCEPTED  # back to the default
     assert interval(ODOMETRY_ID) == 20000
-    assert c.set_interval(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 100000, **kw) == DENIED
-    assert c.command(get, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, **kw) == DENIED
+    assert c.set_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 100000, **kw) == DENIED
+    assert c.command(get, mavlink.MAVLINK_MSG_ID_VFR_HUD, **kw) == DENIED
     # REQUEST_MESSAGE
-    for name in ("EXTENDED_SYS_STATE", "SYSTEM_TIME", "SYS_STATUS", "HEARTBEAT"):
+    for name in ("EXTENDED_SYS_STATE", "SYSTEM_TIME", "SYS_STATUS", "HEARTBEAT",
+                 "HOME_POSITION", "GPS_RAW_INT", "GLOBAL_POSITION_INT"):
         mark = c.mark
         assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE,
                          getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), **kw) == ACCEPTED
@@ -207,10 +208,10 @@ def test_px4_commands_and_acks(sitl: Any, use_int: bool) -> None:
     mark = c.mark
     assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148, **kw) == ACCEPTED
     c.wait("AUTOPILOT_VERSION", since=mark, timeout=5)
-    assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_VFR_HUD,
                      **kw) == DENIED
     # commands this SITL does not know
-    for cmd in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_PREFLIGHT_CALIBRATION,
+    for cmd in (mavlink.MAV_CMD_PREFLIGHT_CALIBRATION,
                 mavlink.MAV_CMD_DO_REPOSITION, 31010, 65000):
         assert c.command(cmd, **kw) == UNSUPPORTED, cmd
     # a command for another system gets no answer; ours still do
@@ -240,8 +241,8 @@ def test_ardupilot_commands_and_acks(sitl: Any, use_int: bool) -> None:
     assert c.heartbeat_now().custom_mode == AC_LAND
     assert c.command(mavlink.MAV_CMD_NAV_LOITER_UNLIM, **kw) == ACCEPTED
     assert c.heartbeat_now().custom_mode == AC_LOITER
-    assert c.set_interval(ODOMETRY_ID, 500, **kw) == DENIED
-    assert c.set_interval(ODOMETRY_ID, 4000, **kw) == ACCEPTED
+    # no ODOMETRY on ArduCopter (tests/test_sitl_conformance.py has the details)
+    assert c.set_interval(ODOMETRY_ID, 4000, **kw) == DENIED
     assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2, **kw) == UNSUPPORTED
 
 
@@ -266,26 +267,18 @@ def test_disarm_refused_in_the_air(sitl: Any) -> None:
 
 # ---------------------------------------------------------------------------- offboard
 def test_offboard_needs_a_setpoint_stream(sitl: Any) -> None:
+    """PX4 1.13 (the default version): OFFBOARD needs a setpoint younger than
+    COM_OF_LOSS_T, armed or not; one is enough (no rate rule). The 1.14+ rules are in
+    test_sitl_conformance.py."""
     c = sitl(lockstep=True, duration=60).client
     sp = rate_sp(0.0, 0.0, 0.0, 0.2, ATT_IGN | YAW_RATE_IGN)
+    assert c.set_mode(*OFFBOARD) == TEMPORARILY_REJECTED  # no setpoint yet
+    once = max(c.answered_us, 0) + 20_000
+    c.setpoint = lambda odo: sp if odo.time_usec == once else None
+    c.run_sim(1.2)  # the one setpoint is 1.18 s old now: > COM_OF_LOSS_T
     assert c.set_mode(*OFFBOARD) == TEMPORARILY_REJECTED
-
-    def every(period_us: int, start_us: int) -> Any:
-        return lambda odo: sp if (odo.time_usec >= start_us
-                                  and (odo.time_usec - start_us) % period_us == 0) else None
-
-    # 1 Hz for 3 s: not > 2 Hz
-    c.setpoint = every(1_000_000, c.answered_us + 20_000)
-    c.run_sim(3.05)
-    assert c.set_mode(*OFFBOARD) == TEMPORARILY_REJECTED
-    # 2.5 Hz, but only for 0.6 s
-    start = c.answered_us + 600_000
-    c.setpoint = every(400_000, start)
-    c.wait_until(lambda: c.answered_us >= start, timeout=10, what="the 2.5 Hz stream")
-    c.run_sim(0.65)
-    assert c.set_mode(*OFFBOARD) == TEMPORARILY_REJECTED
-    # 2.5 Hz for >= 1 s: accepted
-    c.run_sim(0.6)
+    once = max(c.answered_us, 0) + 20_000
+    c.run_sim(0.3)  # one setpoint, 0.28 s old: enough
     assert c.set_mode(*OFFBOARD) == ACCEPTED
     m = c.heartbeat_now()
     assert px4_mode(m.custom_mode) == OFFBOARD and m.base_mode & GUIDED_ENABLED
@@ -316,7 +309,7 @@ def test_offboard_loss_failsafe_hold_then_land(sitl: Any) -> None:
     assert all(px4_mode(r.msg.custom_mode) == OFFBOARD
                for r in c.collect("HEARTBEAT", since=mark, until=fs.seq))
     texts = [r.msg.text for r in c.collect("STATUSTEXT", since=mark)]
-    assert any("offboard lost" in t for t in texts), texts
+    assert any("no offboard" in t for t in texts), texts  # 1.13's "Failsafe enabled: ..."
     land = c.wait("HEARTBEAT", lambda m: px4_mode(m.custom_mode) == LAND, timeout=20,
                   since=fs.seq)
     assert (land.sim_us - fs.sim_us) / 1e6 == pytest.approx(hold_t, abs=0.03)
@@ -403,9 +396,9 @@ def test_px4_rejected_type_masks_have_no_effect(sitl: Any) -> None:
     c.run_sim(0.2)
     last = c.answered_us
     # attitude ignored and the roll rate ignored: no rate setpoint, no attitude -> rejected
+    # (THROTTLE_IGNORE counts on PX4: test_sitl_conformance.py)
     bad = (ATT_IGN | ROLL_RATE_IGN, LEVEL_Q, (0.0, 1.0, 1.0), 0.0)
-    c.setpoint = lambda odo: bad if odo.time_usec % 40_000 == 0 else (
-        ATT_IGN | THRUST_IGN, LEVEL_Q, (1.0, 0.0, 0.0), 0.0)  # thrust ignored: rejected too
+    c.setpoint = lambda odo: bad
     mark = c.mark
     c.run_sim(0.8)
     for r in c.collect("ODOMETRY", since=mark):
@@ -425,11 +418,12 @@ def _ap_guided_nogps(sitl: Any, **params: float) -> MavClient:
         assert c.param_set(name, value).param_value == value
     assert c.set_mode(AC_GUIDED_NOGPS) == ACCEPTED
     assert c.arm() == ACCEPTED
+    c.run_sim(2.1)  # ArduCopter's arming delay (2 s): the motors wait before spooling
     return c
 
 
 def _mean_vz(c: MavClient, since: int) -> float:
-    vz = [r.msg.vz for r in c.collect("ODOMETRY", since=since)]
+    vz = [r.msg.vz for r in c.collect(c.state_type, since=since)]
     return sum(vz) / len(vz)
 
 
@@ -478,20 +472,18 @@ def test_ardupilot_guid_options_thrust_as_thrust(sitl: Any) -> None:
     assert abs(_mean_vz(c, mark)) < 0.5
 
 
-def test_ardupilot_rates_all_or_none(sitl: Any) -> None:
+def test_ardupilot_partial_rates_4_5(sitl: Any) -> None:
+    """AC 4.5 (the default version): each ignored rate is 0, the others are flown (4.6+
+    holds position instead: test_sitl_conformance.py)."""
     c = _ap_guided_nogps(sitl)
     c.setpoint = lambda odo: att_sp(LEVEL_Q, 0.7)
     c.run_sim(1.0)
-    # roll+pitch present, yaw ignored (PX4 would take it): rejected, still level
-    c.setpoint = lambda odo: rate_sp(0.3, 0.3, 0.0, 0.5, ATT_IGN | YAW_RATE_IGN)
-    mark = c.mark
-    c.run_sim(0.5)
-    # roll ignored, yaw present: rejected too
-    c.setpoint = lambda odo: rate_sp(0.0, 0.0, 0.8, 0.5, ATT_IGN | ROLL_RATE_IGN)
-    c.run_sim(0.5)
-    for r in c.collect("ODOMETRY", since=mark):
-        m = r.msg
-        assert max(abs(m.rollspeed), abs(m.pitchspeed), abs(m.yawspeed)) < 0.01
+    # roll+pitch present, yaw ignored: roll and pitch flown, yaw rate 0
+    c.setpoint = lambda odo: rate_sp(0.3, -0.2, 0.5, 0.5, ATT_IGN | YAW_RATE_IGN)
+    c.run_sim(0.3)
+    o = c.odometry()
+    assert o.rollspeed == pytest.approx(0.3, abs=0.03)
+    assert o.pitchspeed == pytest.approx(-0.2, abs=0.03) and abs(o.yawspeed) < 0.01
     # all three present: the yaw rate is flown
     c.setpoint = lambda odo: rate_sp(0.0, 0.0, 0.8, 0.5, ATT_IGN)
     c.run_sim(0.5)
@@ -519,8 +511,8 @@ def test_ardupilot_guid_timeout(sitl: Any) -> None:
     assert abs(roll) < 0.01 and abs(pitch) < 0.01
     assert abs(o.yawspeed) < 0.02 and abs(yaw - yaw_then) < 0.1
     assert abs(o.vz) < 0.1
-    assert abs(c.collect("ODOMETRY", since=mark)[-1].msg.z
-               - c.collect("ODOMETRY", since=mark)[10].msg.z) < 0.1
+    assert abs(c.collect(c.state_type, since=mark)[-1].msg.z
+               - c.collect(c.state_type, since=mark)[10].msg.z) < 0.1
     assert c.heartbeat_now().custom_mode == AC_GUIDED_NOGPS
 
 

@@ -6,10 +6,14 @@ is no ``mavsdk_server`` and no gRPC port any more), is set up with
 finds the vehicle with ``first_autopilot``. The SITL runs as a separate process
 (``--connect udpout:`` to MAVSDK's port) at ``--speed 2``.
 
-The flight: see a PX4 quadrotor, arm, stream an attitude-rate setpoint, start
-offboard, see it climb, stop offboard (hold), land until disarmed on the ground.
-On the way MAVSDK asks for things this SITL does not have (HOME_POSITION, ...);
-the SITL answers and flies on.
+The flights: see a PX4 quadrotor, arm, set an attitude-rate setpoint and start
+offboard at once (MAVSDK's canonical flow: one setpoint is enough, as PX4's
+offboardCheck has it), see it climb, stop offboard (hold), land until disarmed on the
+ground. Then MAVSDK's example flows (takeoff_and_land.py, offboard_attitude.py, RTL):
+wait for ``health_all_ok`` and ``is_armable`` (HOME_POSITION, GPS_RAW_INT,
+GLOBAL_POSITION_INT, SYS_STATUS with PREARM_CHECK), arm, take off (NAV_TAKEOFF, AUTO.TAKEOFF
+to MIS_TAKEOFF_ALT, then HOLD), offboard attitude rates and attitude, hold, return to
+launch (climb, return, land) and land.
 """
 
 from __future__ import annotations
@@ -105,8 +109,7 @@ def test_mavsdk_flies_the_sitl(sitl_proc: Any) -> None:
 
             # an attitude-rate setpoint (MAVSDK streams it at 20 Hz), then offboard
             await offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.32))
-            await asyncio.sleep(1.2 / SPEED + 0.3)  # the SITL wants >= 1 s of setpoints
-            await offboard.start()
+            await offboard.start()  # at once: one setpoint is a signal
             await _until("OFFBOARD", tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 5,
                          log)
             assert await offboard.is_active()
@@ -137,6 +140,95 @@ def test_mavsdk_flies_the_sitl(sitl_proc: Any) -> None:
 
     try:
         asyncio.run(asyncio.wait_for(fly(), timeout=75))
+    finally:
+        with contextlib.suppress(Exception):
+            mavsdk.log_unsubscribe()
+
+
+def test_mavsdk_example_flows(sitl_proc: Any) -> None:
+    """MAVSDK's example flows, their API calls unchanged (thrusts sized for the demo plant,
+    hover about 0.25)."""
+    mavsdk, ma = _load_mavsdk()
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import Attitude, AttitudeRate, OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+
+    log: list[str] = []
+
+    def on_log(level: Any, message: str, file: str | None, line: int) -> bool:
+        log.append(f"[{level.name}] {message}")
+        return True
+
+    mavsdk.log_subscribe(on_log)
+    (port,) = free_udp_ports(1)
+
+    async def fly() -> None:
+        config = ma.Configuration.create_with_component_type(ma.ComponentType.GROUND_STATION)
+        drone = ma.Mavsdk(config)
+        try:
+            await drone.add_any_connection(f"udpin://127.0.0.1:{port}")
+            sitl = sitl_proc(port)
+            system = await asyncio.wait_for(drone.first_autopilot(timeout_s=20.0), 25)
+            assert system is not None, "MAVSDK found no autopilot" + sitl.diagnostics()
+            tel, action, offboard = (TelemetryAsync(system), ActionAsync(system),
+                                     OffboardAsync(system))
+            # takeoff_and_land.py: wait for the health, arm, take off, hold
+            await _until("health_all_ok", tel.health_all_ok, bool, 15, log)
+            health = await tel.health()
+            assert health.is_armable and health.is_home_position_ok
+            assert health.is_global_position_ok and health.is_local_position_ok
+            home = await tel.home()
+            assert (home.latitude_deg, home.longitude_deg) == pytest.approx(
+                (47.397742, 8.545594))
+            await action.set_takeoff_altitude(3.0)
+            await action.arm()
+            await action.takeoff()
+            await _until("HOLD after the takeoff", tel.flight_mode,
+                         lambda m: m == FlightMode.HOLD, 20, log)
+            pv = await tel.position_velocity_ned()
+            assert pv.position.down_m == pytest.approx(-3.0, abs=0.3)
+            # offboard_attitude.py / offboard_body_rate: set, then start at once
+            await offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.27))
+            await offboard.start()
+            await _until("OFFBOARD", tel.flight_mode, lambda m: m == FlightMode.OFFBOARD, 5,
+                         log)
+            await asyncio.sleep(0.5 / SPEED)
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.26))
+            await asyncio.sleep(0.5 / SPEED)
+            await offboard.set_attitude(Attitude(10.0, 0.0, 0.0, 0.26))  # roll right
+            await _until("a roll of 10 deg", tel.attitude_euler,
+                         lambda e: abs(e.roll_deg - 10.0) < 1.0, 5, log)
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.26))
+            await asyncio.sleep(0.5 / SPEED)
+            await offboard.stop()
+            await action.hold()
+            await _until("HOLD", tel.flight_mode, lambda m: m == FlightMode.HOLD, 5, log)
+            # return to launch: home (it drifted off in the roll), land, disarmed
+            await action.return_to_launch()
+            await _until("RETURN_TO_LAUNCH", tel.flight_mode,
+                         lambda m: m == FlightMode.RETURN_TO_LAUNCH, 5, log)
+            await _until("disarmed after the return", tel.armed, lambda a: not a,
+                         60 / SPEED + 10, log)
+            end = await tel.position_velocity_ned()
+            assert math.hypot(end.position.north_m, end.position.east_m) < 1.0
+            assert math.isclose(end.position.down_m, 0.0, abs_tol=1e-6)
+            # land: take off again and land
+            await action.arm()
+            await action.takeoff()
+            await _until("HOLD after the second takeoff", tel.flight_mode,
+                         lambda m: m == FlightMode.HOLD, 20, log)
+            await action.land()
+            await _until("LAND", tel.flight_mode, lambda m: m == FlightMode.LAND, 5, log)
+            await _until("disarmed after landing", tel.armed, lambda a: not a,
+                         30 / SPEED + 10, log)
+            await _until("ON_GROUND", tel.landed_state, lambda s: s == LandedState.ON_GROUND,
+                         5, log)
+            assert sitl.proc.poll() is None, "the SITL died" + sitl.diagnostics()
+        finally:
+            drone.destroy()
+
+    try:
+        asyncio.run(asyncio.wait_for(fly(), timeout=150))
     finally:
         with contextlib.suppress(Exception):
             mavsdk.log_unsubscribe()

@@ -142,6 +142,7 @@ from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
 from offboard.preflight import check, sampling_refusal
 
 LIFTOFF_HEIGHT_M = 0.05  # this far above the start: lifted off (without EXTENDED_SYS_STATE)
+CLIMB_CONFIRM_M = 0.02  # IN_AIR counts once the vehicle is this far above its start
 REANCHOR_LEAD_M = 0.3  # the reference this far up at lift-off: the takeoff starts again there
 RATE_WAIT_S = 2.0  # WAIT_STATE waits this long at most for the stream's measured rate
 GRANTED_RATE_TOL = 0.9  # a stream below this share of the asked rate is a shortfall
@@ -796,7 +797,8 @@ class MissionFSM:
                 and self._obs.landed_state == MAV_LANDED_STATE_ON_GROUND)
 
     def _check_liftoff(self) -> None:
-        """Lift-off: the autopilot says IN_AIR (EXTENDED_SYS_STATE), or, from an autopilot that
+        """Lift-off: the autopilot says IN_AIR (EXTENDED_SYS_STATE) and the vehicle has risen
+        CLIMB_CONFIRM_M (ArduCopter says IN_AIR once spooled, on the ground), or, from one that
         reports no landed state, the vehicle is LIFTOFF_HEIGHT_M above its start (a height
         estimate on the ground wanders: PX4's read 0.11 m at arming). Late (the reference
         already REANCHOR_LEAD_M ahead: a spool-up, a heavy vehicle), the takeoff is
@@ -806,7 +808,8 @@ class MissionFSM:
             return
         height = plan.ground_ned_m[2] - o.pos_ned_m[2]
         if o.landed_state is not None and o.landed_state != MAV_LANDED_STATE_UNDEFINED:
-            if o.landed_state != MAV_LANDED_STATE_IN_AIR:
+            # IN_AIR, and climbing: ArduCopter says IN_AIR once spooled, still on the ground
+            if o.landed_state != MAV_LANDED_STATE_IN_AIR or height <= CLIMB_CONFIRM_M:
                 return
         elif height <= LIFTOFF_HEIGHT_M:
             return

@@ -96,7 +96,8 @@ class FsmOptions:
     state_msg_ids: tuple[int, ...] | None = None  # None: the dialect's STATE_MESSAGES
     aux_streams: tuple[tuple[int, float], ...] = ((MSG_EXTENDED_SYS_STATE, 10.0),)
     # streams the app does not read, switched off when ``link.quiet_streams`` (interval -1)
-    quiet_streams: tuple[int, ...] = (30, 31, 32, 105, 83)
+    # (33 GLOBAL_POSITION_INT and 24 GPS_RAW_INT: PX4 streams them by default)
+    quiet_streams: tuple[int, ...] = (30, 31, 32, 105, 83, 33, 24)
     touchdown_timeout_s: float = 10.0
     disarm_timeout_s: float = 60.0
     max_reentries: int = 3

@@ -26,18 +26,24 @@ import math
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController
 from offboard.control.predictor import LatencyPredictor
-from offboard.link.connection import Link, LinkError, default_busy_poll_s, mavlink
+from offboard.link.connection import (
+    Link,
+    LinkError,
+    default_busy_poll_s,
+    mavlink,
+    signing_state_path,
+)
 from offboard.link.messages import StatePairer, odometry_to_state
 from offboard.link.protocol import MAV_LANDED_STATE_IN_AIR, MSG_ATTITUDE_QUATERNION
 from offboard.log import write_json
-from offboard.mission.actions import Action, RequestParam, SendCommandLong, SetParam
+from offboard.mission.actions import Action
 from offboard.mission.fsm import MissionFSM
 from offboard.mission.observe import ObservationBuilder
 from offboard.mission.safety import check_safety
@@ -85,9 +91,12 @@ class Runner:
 
     def __init__(self, mission: Mission, opts: RunOptions,
                  preflight: PreflightReport | None = None) -> None:
+        self.url = opts.url or mission.link.url
+        if self.url != mission.link.url:  # one URL everywhere: the one flown (--connect)
+            mission = replace(mission, link=replace(mission.link, url=self.url))
         self.mission = mission
         self.opts = opts
-        self.url = opts.url or mission.link.url
+        self.last_statustext = ""
         self.out = Path(opts.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.ctrl = BacksteppingController(mission.controller)
@@ -128,9 +137,14 @@ class Runner:
 
     # ------------------------------------------------------------------ setup
     def _open(self) -> None:
+        # pinned to the autopilot's address (its first valid frame); with a key, the last
+        # signing timestamp used with it is kept across runs
+        key = self.opts.signing_key
+        ml = self.mission.link
         self.link = Link(self.url, self.own_ids[0], self.own_ids[1],
-                         tlog_path=str(self.out / "telemetry.tlog"),
-                         signing_key=self.opts.signing_key)
+                         tlog_path=str(self.out / "telemetry.tlog"), signing_key=key,
+                         peer=(ml.target_sysid, ml.target_compid),
+                         signing_state=signing_state_path(key, "app") if key else None)
         self.setpoints = SetpointSender(self.link, self.mission)
         c = self.mission.controller
         self.flightlog = FlightLog(self.out / "flight.csv", FlightStats(
@@ -207,6 +221,8 @@ class Runner:
                 self.exit_code = self.machine.exit_code or 0
                 self.exit_reason = self.machine.exit_reason
                 self.exit_reason += self.gate.note()
+                if self.exit_reason.startswith(("no state", "link lost")) and self.last_statustext:
+                    self.exit_reason += f"; the autopilot said: {self.last_statustext!r}"
                 return
             self._maybe_flush()
 
@@ -238,6 +254,7 @@ class Runner:
             self.rtt.answer(getattr(m, "tc1", 0), m.ts1, time.monotonic_ns())
         self.obs.observe(m, self._clock())
         if t == "STATUSTEXT":
+            self.last_statustext = m.text
             self._event(f"autopilot: {m.text}")
         return False
 
@@ -399,20 +416,8 @@ class Runner:
 
     def _do(self, a: Action) -> None:
         """Carry out one action of the state machine on the link."""
-        assert self.link is not None
-        mav = self.link.mav
-        ts, tc = self.mission.link.target_sysid, self.mission.link.target_compid
-        if isinstance(a, SendCommandLong):
-            command, params = a.command_long()
-            p = [float(x) for x in params] + [0.0] * (7 - len(params))
-            self.link.send(mav.command_long_encode(ts, tc, command, a.confirmation, *p[:7]))
-        elif isinstance(a, SetParam):
-            self.link.send(mav.param_set_encode(ts, tc, a.name.encode(), float(a.value),
-                                                a.param_type))
-        elif isinstance(a, RequestParam):
-            self.link.send(mav.param_request_read_encode(ts, tc, a.name.encode(), -1))
-        else:
-            raise TypeError(f"unknown action {a!r}")
+        assert self.setpoints is not None
+        self.setpoints.send_action(a)
 
     def _trip(self, why: str) -> None:
         """A safety limit tripped: hand it to the state machine (once) and log it."""

@@ -1,4 +1,5 @@
-"""One layer from a controller command to the wire, for both outputs.
+"""One layer from what the app decided to the wire: the state machine's actions
+(:meth:`SetpointSender.send_action`) and the controller's setpoint, for both outputs.
 
 * rate output: SET_ATTITUDE_TARGET, attitude ignored, FRD body rates, thrust normalised
   through the vehicle's thrust curve (the fast encoder of :class:`~offboard.link.connection.Link`);
@@ -13,6 +14,7 @@ from offboard.config import Mission
 from offboard.link.connection import Link
 from offboard.link.messages import actuator_setpoint
 from offboard.link.protocol import RATES_ONLY_MASK
+from offboard.mission.actions import Action, RequestParam, SendCommandLong, SetParam
 from offboard.thrustcurve import ThrustCurve
 from offboard.types import RateCommand, TorqueCommand
 
@@ -43,3 +45,20 @@ class SetpointSender:
                                                      self.torque_max_nm, stamp_us, self.target)
         self.link.send(msg)
         return clipped, tq_clipped
+
+    def send_action(self, a: Action) -> None:
+        """One action of the state machine: COMMAND_LONG, PARAM_SET or PARAM_REQUEST_READ to
+        the target autopilot."""
+        mav = self.link.mav
+        ts, tc = self.target
+        if isinstance(a, SendCommandLong):
+            command, params = a.command_long()
+            p = [float(x) for x in params] + [0.0] * (7 - len(params))
+            self.link.send(mav.command_long_encode(ts, tc, command, a.confirmation, *p[:7]))
+        elif isinstance(a, SetParam):
+            self.link.send(mav.param_set_encode(ts, tc, a.name.encode(), float(a.value),
+                                                a.param_type))
+        elif isinstance(a, RequestParam):
+            self.link.send(mav.param_request_read_encode(ts, tc, a.name.encode(), -1))
+        else:
+            raise TypeError(f"unknown action {a!r}")

@@ -17,6 +17,20 @@ actuators:
 autopilot:
   dialect: px4
   hover_mass_kg: 0.2         # what the autopilot's own hold / land modes believe
+  params:
+    # Offboard loss: hold (AUTO.LOITER) 3 s, then the 1.13 action without RC, COM_OBL_ACT
+    # 0 = Land (real PX4 acts at once: SIM_FS_HOLD_T is this SITL's, default 0)
+    SIM_FS_HOLD_T: 3.0
+    COM_OBL_ACT: 0
+    # ArduCopter (--autopilot ardupilot): these motors are linear, so a tuned vehicle has
+    # MOT_THST_EXPO 0 (ArduCopter's default 0.65 would bend the thrust the app asks for)
+    MOT_THST_EXPO: 0.0
+  ardupilot:
+    # ArduCopter integrates body-rate inputs into an attitude target (shaped by
+    # ATC_ACC_*_MAX); the demo's rate law limit-cycles through that path (tilt RMS ~20 deg
+    # even with ATC_ACC_R_MAX 1800 deg/s^2 and ACRO_RP_RATE_TC 0.001), so this plant keeps
+    # the plain rate PID there. The spool and ArduCopter's landed state stay on.
+    attitude_target: false
 initial:
   pos_ned_m: [0.0, 0.0, 0.0]
 rate_loop:                   # a better-damped PID than the default (docs/rate-output.md)
