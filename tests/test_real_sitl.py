@@ -143,27 +143,24 @@ def arducopter(tmp_path: Path) -> Any:
     proc.wait(10)
 
 
-def test_px4_sih_full_flight(px4: Any, tmp_path: Path) -> None:
-    listener = Listener("udpin:127.0.0.1:14550")  # PX4 sends its GCS link there
+def _flight(tmp_path: Path, listen_url: str, mission: str, url: str, mass_kg: float) -> None:
+    listener = Listener(listen_url)
     listener.start()
     try:
-        s = _fly(MISSIONS / "px4_sih.yaml", "udpin:127.0.0.1:14540", tmp_path / "out")
+        s = _fly(MISSIONS / mission, url, tmp_path / "out")
         time.sleep(2.0)
         err = _independent_error(tmp_path / "out", listener)
         assert not listener.armed, "left armed"
     finally:
         listener.close()
-    _assert_bars(s, err, 1.0)
+    _assert_bars(s, err, mass_kg)
+
+
+def test_px4_sih_full_flight(px4: Any, tmp_path: Path) -> None:
+    # PX4 sends its GCS link to 14550, the companion link to 14540
+    _flight(tmp_path, "udpin:127.0.0.1:14550", "px4_sih.yaml", "udpin:127.0.0.1:14540", 1.0)
 
 
 def test_arducopter_full_flight(arducopter: Any, tmp_path: Path) -> None:
-    listener = Listener("tcp:127.0.0.1:5762")  # SERIAL1
-    listener.start()
-    try:
-        s = _fly(MISSIONS / "arducopter_sitl.yaml", "tcp:127.0.0.1:5760", tmp_path / "out")
-        time.sleep(2.0)
-        err = _independent_error(tmp_path / "out", listener)
-        assert not listener.armed, "left armed"
-    finally:
-        listener.close()
-    _assert_bars(s, err, 3.0)
+    # SERIAL1 (TCP 5762) for the listener, SERIAL0 (5760) for the app
+    _flight(tmp_path, "tcp:127.0.0.1:5762", "arducopter_sitl.yaml", "tcp:127.0.0.1:5760", 3.0)
