@@ -54,6 +54,7 @@ from offboard.link.connection import (
     signing_state_path,
 )
 from offboard.runtime.runner import Runner, RunOptions
+from offboard_lab.demo import stop_child
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"
@@ -83,14 +84,7 @@ def app_cmd(mission: Path, port: int, out: Path, *extra: str) -> list[str]:
             f"udpin:127.0.0.1:{port}", "--out", str(out), "--quiet", *extra]
 
 
-def stop(p: subprocess.Popen[Any]) -> None:
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(5.0)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5.0)
+stop = stop_child  # terminate by PID, kill if it does not stop
 
 
 def wait_for(cond: Any, timeout: float, what: str) -> None:

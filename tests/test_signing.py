@@ -46,6 +46,7 @@ from offboard.link.keyfile import read_signing_key
 from offboard.log import read_csv
 from offboard.runtime.runner import Runner, RunOptions
 from offboard_lab import cli
+from offboard_lab.demo import stop_child
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"
@@ -533,13 +534,7 @@ def _sitl_sockets(tmp_path: Path, args: list[str]) -> list[tuple[str, int]]:
         time.sleep(0.3)  # a few sends: an unbound socket would be bound by now
         return _udp_sockets_of(p.pid)
     finally:
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
+        stop_child(p)
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/net/udp"), reason="needs Linux /proc")
