@@ -77,6 +77,7 @@ class ControllerParams:
     rate_clip_rad_s: float | None = None
     tau_ff_s: float = 0.0
     bias_compensation: bool = False
+    bias_axis: str = "down"  # "down": shift the reference along NED z; "thrust": along b3_d
     yaw_mode: str = "none"  # "none" | "hold" | "track"
     yaw_kp: float = 2.0
     yaw_kd: float = 3.0
@@ -85,6 +86,8 @@ class ControllerParams:
     def __post_init__(self) -> None:
         if self.output not in ("torque", "rate"):
             raise ValueError(f"output must be 'torque' or 'rate', got {self.output!r}")
+        if self.bias_axis not in ("down", "thrust"):
+            raise ValueError(f"bias_axis must be down|thrust, got {self.bias_axis!r}")
         if self.yaw_mode not in ("none", "hold", "track"):
             raise ValueError(f"yaw_mode must be none|hold|track, got {self.yaw_mode!r}")
         if not 0.0 < self.delta < self.zeta * self.sigma_max:
@@ -104,6 +107,17 @@ class ControllerParams:
         return math.atanh(self.delta / (self.zeta * self.sigma_max)) / self.k1 + (
             self.zeta * self.delta
         )
+
+    def offset_ned_m(self, acc_ned_m_s2: Vec3) -> Vec3:
+        """The equilibrium position error while the reference accelerates at ``a_d``:
+        ``z1 = atanh(delta b3 / (zeta sigma_max)) / k1 + zeta delta b3`` per component,
+        ``b3 = (g u3 - a_d) / |g u3 - a_d|`` (``docs/design.md``, "The law's equilibrium")."""
+        fx, fy, fz = -acc_ned_m_s2[0], -acc_ned_m_s2[1], self.g_m_s2 - acc_ned_m_s2[2]
+        nrm = math.sqrt(fx * fx + fy * fy + fz * fz) or 1.0
+        c = self.delta / (self.zeta * self.sigma_max)
+        zd = self.zeta * self.delta
+        return tuple(math.atanh(c * b) / self.k1 + zd * b  # type: ignore[return-value]
+                     for b in (fx / nrm, fy / nrm, fz / nrm))
 
     def proj_delta(self) -> Projection:
         """Projection for ``Delta = 1/m`` on ``[1/m_max, 1/m_min]``."""
@@ -210,6 +224,7 @@ class BacksteppingController:
     _pb: Projection = field(init=False, repr=False)
     _pbeta: tuple[Projection, Projection] = field(init=False, repr=False)
     _bias_m: float = field(init=False, repr=False)
+    _bias_thrust: bool = field(init=False, repr=False)
     _c: _Consts = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -218,6 +233,9 @@ class BacksteppingController:
         self._pb = self.params.proj_b()
         self._pbeta = self.params.proj_beta()
         self._bias_m = self.params.steady_offset_m() if self.params.bias_compensation else 0.0
+        self._bias_thrust = self.params.bias_compensation and self.params.bias_axis == "thrust"
+        if self._bias_thrust:
+            self._bias_m = 0.0
         p = self.params
         smax = p.sigma_max
         s3 = math.sqrt(3.0)
@@ -270,6 +288,11 @@ class BacksteppingController:
         vdx, vdy, vdz = ref.vel_ned_m_s
         adx, ady, adz = ref.acc_ned_m_s2
         jdx, jdy, jdz = ref.jerk_ned_m_s3
+        if self._bias_thrust:  # ... or along the reference's thrust axis
+            ox, oy, oz = self.params.offset_ned_m(ref.acc_ned_m_s2)
+            pdx -= ox
+            pdy -= oy
+            pdz -= oz
         d1, b1x, b1y, b1z, d2, b2x, b2y, b2z, be1, be2 = est
 
         # (9)-(11): z1, z1' ; (10): z2 = z1' - R delta
@@ -475,6 +498,9 @@ class BacksteppingController:
         w1, w2, _ = state.omega_frd_rad_s
         pdx, pdy, pdz = ref.pos_ned_m
         pdz -= self._bias_m
+        if self._bias_thrust:
+            ox, oy, oz = p.offset_ned_m(ref.acc_ned_m_s2)
+            pdx, pdy, pdz = pdx - ox, pdy - oy, pdz - oz
         vdx, vdy, vdz = ref.vel_ned_m_s
         dl = p.delta
         z2 = (vx - vdx - dl * r[2], vy - vdy - dl * r[5], vz - vdz - dl * r[8])
@@ -527,6 +553,8 @@ class BacksteppingController:
         r = state.rot_body_to_ned
         pd = list(ref.pos_ned_m)
         pd[2] -= self._bias_m
+        if self._bias_thrust:
+            pd = [a - b for a, b in zip(pd, self.params.offset_ned_m(ref.acc_ned_m_s2))]
         a = []
         for i in range(3):
             z1 = state.pos_ned_m[i] - pd[i]
