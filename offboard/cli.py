@@ -352,14 +352,41 @@ def load_signing_key(flag: str | None, mission: Any) -> bytes | None:
 
 # ---------------------------------------------------------------------------- commands
 def cmd_check(a: argparse.Namespace, plant_thrust_max_n: float | None = None) -> int:
-    """The pre-flight check that ``run`` does before arming."""
+    """The pre-flight check that ``run`` does before arming; with ``--connect``, first the
+    autopilot's parameters (read only: :mod:`offboard.runtime.paramcheck`)."""
     from offboard.config import load_mission
     from offboard.preflight import check
 
     mission = load_mission(a.mission)
+    url = getattr(a, "connect", None)
+    facts = None
+    if url is not None:
+        from offboard.link.connection import LinkError
+        from offboard.mission.params import calibrated
+        from offboard.runtime.paramcheck import read_autopilot
+
+        key = load_signing_key(getattr(a, "signing_key_file", None), mission)
+        print(f"offboard check: reading the autopilot's parameters on {url} (no command "
+              f"but AUTOPILOT_VERSION and PARAM_REQUEST_READ)", flush=True)
+        try:
+            got = read_autopilot(mission, url, signing_key=key)
+        except LinkError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_FAIL
+        if got.facts is None:
+            print(f"error: {got.why}", file=sys.stderr)
+            return EXIT_FAIL
+        facts = got.facts
+        mission = calibrated(mission, facts) or mission
     report = check(mission, plant_thrust_max_n)
     print(report.format())
-    return EXIT_OK if report.ok else EXIT_CONFIG
+    if facts is None:
+        return EXIT_OK if report.ok else EXIT_CONFIG
+    print(facts.format())
+    ok = report.ok and facts.ok
+    why = [w for w, bad in (("pre-flight", not report.ok), ("autopilot", not facts.ok)) if bad]
+    print("check: " + ("OK" if ok else f"REFUSED ({' and '.join(why)})"))
+    return EXIT_OK if ok else EXIT_CONFIG
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -411,6 +438,11 @@ def add_vehicle_commands(sub: Any) -> dict[str, argparse.ArgumentParser]:
     """Register ``check``, ``run`` and ``init`` on a subparsers object; returns them."""
     c = sub.add_parser("check", help="validate a mission and run its pre-flight check")
     c.add_argument("mission", help="mission YAML")
+    c.add_argument("--connect", default=None, type=link_url, metavar="URL",
+                   help="also read the autopilot's parameters there (read only: no mode, "
+                        "no arming) and check its failsafe, hover thrust and rate loop")
+    c.add_argument("--signing-key-file", default=None, metavar="FILE",
+                   help="with --connect: MAVLink 2 signing key (default: the mission's)")
     c.set_defaults(func=cmd_check)
 
     u = sub.add_parser("run", help="fly a mission over MAVLink (SITL, autopilot SITL, hardware)")

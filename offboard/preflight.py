@@ -5,8 +5,15 @@ the takeoff and landing transitions around it, the whole reference plan of
 :func:`offboard.mission.build_reference_plan`, and refuses the flight (``ok =
 False``, one human sentence with the numbers per reason) when:
 
-* the rigorous thrust bound (``ControllerParams.thrust_bound_rigorous_n``, see
-  ``docs/controller.md``, "Thrust bounds") exceeds the vehicle's maximum thrust;
+* the thrust the plan needs (``plan_thrust_need_n``: ``m_max (max |g u3 - a_d| + bbar)``
+  over the whole plan, times ``1 + THRUST_MARGIN``) exceeds the vehicle's maximum thrust;
+  the rigorous bound (``docs/controller.md``, "Thrust bounds") and (28) are reported
+  beside it, and a warning says when the rigorous bound is above the maximum;
+* the closed loop linearised at hover and at the plan's most demanding point
+  (:func:`offboard.design.apply.stability`: the sample hold, the actuator lag, the rate
+  loop, the link latency and the predictor, at each mass bound) is unstable; a delay
+  margin below the required one is a warning; ``gains: auto`` that found no design is
+  refused with the design's reason;
 * ``controller.delta`` is below the sampling limit with margin:
   ``delta < 1.5 * 0.69 g / f_c`` (a sampled loop that holds its command is stable
   only above ``0.69 g / f_c``, and blows up within a second below it);
@@ -31,7 +38,10 @@ from offboard.mission.plan import build_reference_plan
 from offboard.trajectory import derivative_maxima, from_config, max_gravity_minus_acc
 from offboard.types import Vec3
 
-__all__ = ["SAMPLING_MARGIN", "PreflightReport", "check"]
+__all__ = ["SAMPLING_MARGIN", "THRUST_MARGIN", "PreflightReport", "check"]
+
+THRUST_MARGIN = 0.2
+"""Headroom on the planned thrust for the feedback's transients."""
 
 SAMPLING_MARGIN = 1.5
 """Required ratio ``delta / delta_min`` (``docs/controller.md``, "Sampled controller, actuators
@@ -86,6 +96,9 @@ class PreflightReport:
     delta_margin: float
     delta_margin_required: float
     steady_offset_m: float
+    plan_thrust_need_n: float = math.nan
+    stability: dict[str, Any] | None = None
+    design: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict; non-finite floats become None."""
@@ -129,6 +142,8 @@ class PreflightReport:
             ("whole plan: max tilt needed", f"{self.plan_max_tilt_ref_deg:.3g} deg", "", ""),
             ("whole plan: rigorous bound", f"{self.plan_thrust_bound_rigorous_n:.4g} N", tmax_s,
              cmp(self.plan_thrust_bound_rigorous_n, tmax)),
+            (f"whole plan: thrust needed (+{THRUST_MARGIN:.0%})",
+             f"{self.plan_thrust_need_n:.4g} N", tmax_s, cmp(self.plan_thrust_need_n, tmax)),
             ("sampling: delta", f"{self.delta_m_s:.4g} m/s",
              f">= {self.delta_margin_required:g} x {self.delta_min_m_s:.4g} = {need:.4g}",
              "ok" if self.delta_m_s >= need else "TOO SMALL"),
@@ -148,6 +163,7 @@ class PreflightReport:
         ]
         lines += [f"  {a:<{w0}}  {b:>{w1}}  {c:<{w2}}  {d}".rstrip() for a, b, c, d in rows]
         lines.append(f"  maximum thrust from: {self.thrust_max_source}")
+        lines += _stability_lines(self.stability, self.design)
         lines.append("verdict: " + ("OK" if self.ok else "REFUSED"))
         lines += [f"  - {r}" for r in self.reasons]
         if self.warnings:
@@ -248,6 +264,12 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
                 f"normalized with the mission's")
     elif mission.vehicle.thrust_max_n is not None:
         tmax, source = mission.vehicle.thrust_max_n, "mission"
+    elif getattr(mission.vehicle, "thrust_calibration", "none") == "hover":
+        tmax, source = None, "the autopilot's hover throttle, at connection"
+        warnings.append(
+            "vehicle.thrust_calibration: hover: vehicle.thrust_max_n comes from the "
+            "autopilot's hover throttle when it connects (offboard check --connect shows it); "
+            "the thrust checks run then")
     else:
         tmax, source = None, "unknown"
         reasons.append(
@@ -256,21 +278,26 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
             f"thrust bound {bound_rig:.3g} N cannot be checked against the vehicle; set it "
             f"(offline, `offboard simulate` and `check --plant` use the plant's)")
 
+    need = p.m_max_kg * (max(gm["two_norm"], pgm["two_norm"]) + mission.vehicle.bbar_m_s2) \
+        * (1.0 + THRUST_MARGIN)
     if tmax is not None:
-        if bound_rig > tmax:
+        if need > tmax:
             reasons.append(
-                f"the rigorous thrust bound {bound_rig:.3f} N exceeds the vehicle's maximum "
-                f"thrust {tmax:.3f} N ({source}): with m_max_kg = {p.m_max_kg:g}, "
-                f"bbar = {p.bbar_m_s2:g} m/s^2, k2 = {p.k2:g}, sigma_max = {p.sigma_max:g} "
-                f"and max |g u3 - a_d| = {gm['two_norm']:.3f} m/s^2 the controller may ask "
-                f"for more than the motors give (the paper's (28) is {bound_paper:.3f} N)")
-        elif plan_bound_rig > tmax:
-            reasons.append(
-                f"the rigorous thrust bound over the takeoff and landing transitions, "
-                f"{plan_bound_rig:.3f} N, exceeds the vehicle's maximum thrust {tmax:.3f} N "
-                f"({source}): max |g u3 - a_d| = {pgm['two_norm']:.3f} m/s^2 there; lengthen "
-                f"takeoff.duration_s = {mission.takeoff.duration_s:g} s or "
-                f"landing.duration_s = {mission.landing.duration_s:g} s")
+                f"the plan needs up to {need:.3f} N of thrust (m_max_kg = {p.m_max_kg:g} x "
+                f"(max |g u3 - a_d| = {max(gm['two_norm'], pgm['two_norm']):.3f} + bbar = "
+                f"{mission.vehicle.bbar_m_s2:g} m/s^2) x {1 + THRUST_MARGIN:g}), above the "
+                f"vehicle's maximum thrust {tmax:.3f} N ({source}); the paper's (28) is "
+                f"{bound_paper:.3f} N and the rigorous bound {bound_rig:.3f} N"
+                + (f"; the takeoff and landing transitions need the most: lengthen "
+                   f"takeoff.duration_s = {mission.takeoff.duration_s:g} s or "
+                   f"landing.duration_s = {mission.landing.duration_s:g} s"
+                   if pgm["two_norm"] > gm["two_norm"] + 1e-9 else ""))
+        elif max(bound_rig, plan_bound_rig) > tmax:
+            warnings.append(
+                f"the rigorous thrust bound {max(bound_rig, plan_bound_rig):.3f} N exceeds the "
+                f"vehicle's maximum thrust {tmax:.3f} N ({source}) (the plan needs "
+                f"{need:.3f} N with margin; (28) is {bound_paper:.3f} N): a worst-case "
+                f"transient could ask for more than the motors give")
 
     delta_min = p.sampling_delta_min(mission.rate_hz)
     why = sampling_refusal(p, mission.rate_hz)
@@ -295,11 +322,7 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
         reasons.append("the takeoff/landing part of the plan: " + pbreach.replace(
             "the trajectory leaves", "leaves"))
 
-    if p.output == "rate" and p.tau_ff_s == 0.0:
-        warnings.append(
-            "rate output without feed-forward (controller.rate_output.tau_ff_s = 0): against a "
-            "PI rate loop with motor lag it fails at every delta (design notes); set tau_ff_s "
-            "near the rate loop's time constant")
+    stab, design = _stability_verdict(mission, reasons, warnings)
 
     return PreflightReport(
         ok=not reasons, reasons=reasons, warnings=warnings, mission=mission.name,
@@ -315,5 +338,66 @@ def check(mission: Mission, plant_thrust_max_n: float | None = None, *,
         plan_thrust_bound_rigorous_n=plan_bound_rig, thrust_max_n=tmax,
         thrust_max_source=source, delta_m_s=p.delta, delta_min_m_s=delta_min,
         delta_margin=p.delta / delta_min, delta_margin_required=SAMPLING_MARGIN,
-        steady_offset_m=p.steady_offset_m(),
+        steady_offset_m=p.steady_offset_m(), plan_thrust_need_n=need, stability=stab,
+        design=design,
     )
+
+
+def _stability_verdict(mission: Mission, reasons: list[str], warnings: list[str]
+                       ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """The linearised loop's verdict (and the design's, for ``gains: auto``)."""
+    from offboard.design.apply import stability
+
+    d = getattr(mission, "design", None)
+    design = d.summary() if d is not None else None
+    if d is not None and d.params is None:
+        reasons.append(f"gains: auto found no stable design: {d.why}")
+        return None, design
+    st = stability(mission)
+    if not st.checked:
+        warnings.append(f"the closed loop's stability was not checked: {st.why_not}")
+        return st.to_dict(), design
+    bad = [c for c in st.corners if not c["stable"]]
+    if bad:
+        c = max(bad, key=lambda c: c["rho"])
+        reasons.append(
+            f"the closed loop linearised at mass {c['mass_kg']:g} kg, reference acceleration "
+            f"{_vec(c['acc_ned_m_s2'])} m/s^2 is unstable (spectral radius {c['rho']:.4f} > 1 "
+            f"per tick at {mission.rate_hz:g} Hz; {len(bad)} of {len(st.corners)} corners): "
+            f"the actuator lag, the rate loop and the latency leave delta = "
+            f"{mission.controller.delta:g} m/s too small (gains: auto designs one)")
+    elif st.thin:
+        warnings.append(
+            f"thin stability margin: the loop takes {st.worst_delay_margin_s * 1e3:.1f} ms of "
+            f"extra delay before it goes unstable, below the {st.required_margin_s * 1e3:.1f} "
+            f"ms required")
+    return st.to_dict(), design
+
+
+def _vec(v: Any) -> str:
+    return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
+
+
+def _stability_lines(st: dict[str, Any] | None, design: dict[str, Any] | None) -> list[str]:
+    out = []
+    if design is not None and design.get("delta") is not None:
+        keys = ("k1", "k2", "k3", "zeta", "sigma_max", "delta", "gamma1", "gamma2", "lambda1",
+                "lambda2", "tau_ff_s", "rate_clip_rad_s")
+        out.append("  gains: auto -> " + ", ".join(
+            f"{k} {design[k]:.4g}" if isinstance(design[k], float) else f"{k} {design[k]}"
+            for k in keys))
+        out.append(f"    attitude bandwidth {design['w_att_rad_s']:.3g} rad/s, position "
+                   f"{design['w_pos_rad_s']:.3g} rad/s, inner lags {design['tau_in_s'] * 1e3:.0f}"
+                   f" ms, mass estimate time constant {design['mass_tau_s']:.3g} s")
+    if st is None:
+        return out
+    if not st["checked"]:
+        out.append(f"  stability: not checked ({st['why_not']})")
+        return out
+    dm = st["worst_delay_margin_s"]
+    out.append(f"  stability (linearised, {len(st['corners'])} corners): worst spectral radius "
+               f"{st['worst_rho']:.5f}, delay margin "
+               f"{'-' if dm is None else f'{dm * 1e3:.1f} ms'} (required "
+               f"{st['required_margin_s'] * 1e3:.1f} ms): "
+               f"{'UNSTABLE' if not st['stable'] else ('THIN' if st['thin'] else 'ok')}")
+    return out

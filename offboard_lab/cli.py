@@ -306,6 +306,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "see offboard netem --help")
     ne.add_argument("args", nargs=argparse.REMAINDER)
     ne.set_defaults(func=cmd_netem)
+
+    from offboard_lab.campaign import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)  # offboard campaign CAMPAIGN.yaml --out DIR (docs/campaigns.md)
     return p
 
 

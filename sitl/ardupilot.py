@@ -62,82 +62,17 @@ from offboard.link.protocol import (
 )
 from offboard.types import Vec3
 from sitl.ac_control import UNLIMITED, AcAttitude, AcMotors, level_q, yaw_of_q
-from sitl.autopilot import Autopilot, Param, Setpoint, rate_gain_params
+from sitl.autopilot import Autopilot, Setpoint
 from sitl.dynamics import OMEGA, POS, PZ, R22, ROT
-from sitl.rate_loop import RateLoopParams
+from sitl.paramtables import AC_METRIC_SINCE
+from sitl.paramtables import AC_RATE_PARAM_NAMES as RATE_PARAM_NAMES
 
 ALL_OR_NONE_SINCE = (4, 6, 0)  # b45b07d539 (2024-06): all-or-none rates, hold_position
-METRIC_SINCE = (4, 7, 0)  # 2026-01: LAND_SPD_MS, WP_SPD_UP, ATC_ACC_* in deg/s^2
+METRIC_SINCE = AC_METRIC_SINCE  # 2026-01: LAND_SPD_MS, WP_SPD_UP, ATC_ACC_* in deg/s^2
 CLIMB_HOLD_THRUST = 0.5  # thrust read as a climb rate: this value holds altitude
 UNIT_Q_TOL = 1e-3  # Quaternion::is_unit_length
 LAND_DETECTOR_TRIGGER_S = 1.0  # land_detector.cpp LAND_DETECTOR_TRIGGER_SEC
 LOWER_LIMIT_FRACTION = 0.5  # on the ground below this share of the weight: throttle at min
-MAV_GCS_SYSID_DEFAULT = 255
-
-RATE_PARAM_NAMES = tuple((f"ATC_RAT_{ax}_P", f"ATC_RAT_{ax}_I", f"ATC_RAT_{ax}_D",
-                          f"ATC_RAT_{ax}_FF", f"ATC_RAT_{ax}_IMAX")
-                         for ax in ("RLL", "PIT", "YAW"))
-
-
-def ardupilot_params(rl: RateLoopParams, version: tuple[int, int, int],
-                     torque_max_nm: Vec3 | None) -> list[Param]:
-    """ArduCopter's parameters this SITL serves, with ArduCopter's defaults and the
-    version's names (ArduCopter/Parameters.cpp, AC_AttitudeControl.cpp,
-    AP_MotorsMulticopter.cpp, AC_WPNav.cpp)."""
-    metric = version >= METRIC_SINCE
-    if metric:
-        speeds = [Param("LAND_SPD_MS", 0.5, 0.3, 2.0, "m/s", "land speed below LAND_ALT_LOW"),
-                  Param("LAND_SPD_HIGH_MS", 0.0, 0.0, 25.0, "m/s", "land speed above it "
-                        "(0: WP_SPD_DN)"),
-                  Param("LAND_ALT_LOW_M", 10.0, 1.0, 100.0, "m", "land: slow below this"),
-                  Param("WP_SPD_UP", 2.5, 0.1, 10.0, "m/s", "climb rate at thrust 1"),
-                  Param("WP_SPD_DN", 1.5, 0.1, 5.0, "m/s", "descent rate at thrust 0")]
-        acc = (1100.0, 1100.0, 270.0, 1800.0, "deg/s^2")
-    else:
-        speeds = [Param("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "land speed"),
-                  Param("LAND_SPEED_HIGH", 0.0, 0.0, 2500.0, "cm/s", "land speed above "
-                        "LAND_ALT_LOW (0: WPNAV_SPEED_DN)"),
-                  Param("LAND_ALT_LOW", 1000.0, 100.0, 10000.0, "cm", "land: slow below"),
-                  Param("WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, "cm/s", "climb at thrust 1"),
-                  Param("WPNAV_SPEED_DN", 150.0, 10.0, 500.0, "cm/s", "descent at thrust 0")]
-        acc = (110000.0, 110000.0, 27000.0, 180000.0, "cdeg/s^2")
-    return [
-        Param(GUID_OPTIONS, 0.0, 0.0, 65535.0, "", "bit 3 (8): thrust as thrust", True),
-        Param("GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "guided attitude target timeout"),
-        Param("DISARM_DELAY", 10.0, 0.0, 127.0, "s", "auto-disarm delay, landed", True),
-        Param("FS_GCS_ENABLE", 0.0, 0.0, 7.0, "", "GCS failsafe (0 off, 1/2/3/6 RTL, "
-              "4/5/7 land)", True),
-        Param("FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, "s", "GCS failsafe timeout"),
-        Param("MAV_GCS_SYSID" if metric else "SYSID_MYGCS", MAV_GCS_SYSID_DEFAULT, 1.0,
-              255.0, "", "the GCS's system id", True),
-        *speeds,
-        Param("PSC_POSXY_P", 1.0, 0.0, 5.0, "1/s", "position gain"),
-        Param("PSC_VELXY_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
-        Param("PSC_POSZ_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
-        Param("PSC_VELZ_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
-        Param("PSC_VELZ_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
-        Param("ANGLE_MAX", 3000.0, 1000.0, 8000.0, "cdeg", "maximum lean angle"),
-        Param("ATC_ANG_RLL_P", 4.5, 0.0, 30.0, "1/s", "roll attitude gain"),
-        Param("ATC_ANG_PIT_P", 4.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
-        Param("ATC_ANG_YAW_P", 4.5, 0.0, 30.0, "1/s", "yaw attitude gain"),
-        Param("ATC_ACC_R_MAX", acc[0], 0.0, acc[3], acc[4], "roll acceleration limit"),
-        Param("ATC_ACC_P_MAX", acc[1], 0.0, acc[3], acc[4], "pitch acceleration limit"),
-        Param("ATC_ACC_Y_MAX", acc[2], 0.0, acc[3], acc[4], "yaw acceleration limit"),
-        Param("ATC_INPUT_TC", 0.15, 0.0, 1.0, "s", "attitude input time constant"),
-        Param("ATC_RATE_FF_ENAB", 1.0, 0.0, 1.0, "", "body-rate feed-forward", True),
-        Param("ATC_ANGLE_BOOST", 1.0, 0.0, 1.0, "", "throttle boost with tilt", True),
-        Param("ACRO_RP_RATE_TC", 0.0, 0.0, 1.0, "s", "roll/pitch rate time constant"),
-        Param("PILOT_Y_RATE_TC", 0.0, 0.0, 1.0, "s", "yaw rate time constant"),
-        Param("MOT_THST_HOVER", 0.35, 0.125, 0.6875, "", "hover throttle (the SITL's modes "
-              "use autopilot.hover_mass_kg, as MOT_HOVER_LEARN would learn it)"),
-        Param("MOT_THST_EXPO", 0.65, -1.0, 1.0, "", "thrust curve expo: inverted before "
-              "the plant's thrust curve"),
-        Param("MOT_SPOOL_TIME", 0.5, 0.05, 2.0, "s", "spool-up time"),
-        Param("MOT_SPIN_ARM", 0.10, 0.0, 1.0, "", "spin when armed"),
-        Param("MOT_SPIN_MIN", 0.15, 0.0, 1.0, "", "spin minimum"),
-        *rate_gain_params(RATE_PARAM_NAMES, rl, torque_max_nm, "normalized torque"),
-    ]
-
 
 def expo_inverse(u: float, e: float) -> float:
     """Thrust_Linearization::apply_thrust_curve_and_volt_scaling: the actuator for a

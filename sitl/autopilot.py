@@ -147,11 +147,10 @@ def _gain_scale(rl: RateLoopParams, torque_max_nm: Vec3 | None, i: int) -> float
 def param_table(dialect: str, rl: RateLoopParams, version: tuple[int, int, int] | None = None,
                 torque_max_nm: Vec3 | None = None) -> list[Param]:
     """The parameters the dialect (at ``version``, default: the SITL's) serves."""
-    if dialect == "px4":
-        from sitl.px4 import px4_params
+    from sitl.paramtables import ardupilot_params, px4_params
 
+    if dialect == "px4":
         return px4_params(rl, version or (1, 13, 3), torque_max_nm)
-    from sitl.ardupilot import ardupilot_params
 
     return ardupilot_params(rl, version or (4, 5, 0), torque_max_nm)
 
@@ -214,6 +213,7 @@ class Autopilot:
 
     dialect: ClassVar[str] = ""
     rate_param_names: ClassVar[tuple[tuple[str, str, str, str, str], ...]] = ()
+    rate_scale_names: ClassVar[tuple[str, ...]] = ()  # per axis: scales P, I, D (PX4's K)
     initial_mode: ClassVar[tuple[int, int]] = (0, 0)
 
     def __post_init__(self) -> None:
@@ -222,7 +222,8 @@ class Autopilot:
                              f"{self.cfg.dialect!r}")
         self._schema = {p.name: p for p in param_table(
             self.dialect, self.cfg.rate_loop, self.cfg.version, self.cfg.torque_max_nm)}
-        self._rate_names = frozenset(n for axis in self.rate_param_names for n in axis)
+        self._rate_names = frozenset((*(n for axis in self.rate_param_names for n in axis),
+                                      *self.rate_scale_names))
         self.params = {p.name: p.default for p in self._schema.values()}
         known = None
         for name, value in self.cfg.param_overrides:
@@ -314,12 +315,15 @@ class Autopilot:
         rl = self.cfg.rate_loop
         axes = self.rate_param_names
 
-        def v(k: int) -> Vec3:
+        ks = self.rate_scale_names
+
+        def v(k: int, scaled: bool = False) -> Vec3:
             return tuple(g(axes[i][k], 0.0) / _gain_scale(rl, self.cfg.torque_max_nm, i)
+                         * (g(ks[i], 1.0) if scaled and ks else 1.0)
                          for i in range(3))  # type: ignore[return-value]
 
-        return RateLoopParams(kp=v(0), ki=v(1), kd=v(2), ff=v(3), int_lim=v(4),
-                              j_ap_kg_m2=rl.j_ap_kg_m2)
+        return RateLoopParams(kp=v(0, True), ki=v(1, True), kd=v(2, True), ff=v(3),
+                              int_lim=v(4), j_ap_kg_m2=rl.j_ap_kg_m2)
 
     # ------------------------------------------------------------------ modes (dialect)
     def _category(self, mode: tuple[int, int] | None = None) -> str:

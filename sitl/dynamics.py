@@ -11,10 +11,19 @@ State (NED / FRD, SI): position ``p``, inertial velocity ``v``, rotation ``R``
 Integration is fixed-step RK4 (1 kHz by default) with the input held over a
 step, followed by Gram-Schmidt re-orthonormalisation of ``R``.
 
-Actuators: an optional first-order lag (time constant ``motor_tau_s``) on thrust
-and torques, integrated exactly; the input held over the RK4 step is the lagged
-actuator's exact mean over that step. Thrust and torques are clipped to their
-limits after the lag.
+Actuators (``docs/plants.md``), ``actuator_model``:
+
+* ``lag`` (the default): an optional first-order lag (time constant ``motor_tau_s``) on
+  thrust and torques, integrated exactly; the input held over the RK4 step is the lagged
+  actuator's exact mean over that step. Thrust and torques are clipped to their limits
+  after the lag.
+* ``rotors``: four rotors whose speeds lag their commands, thrust and torque quadratic in
+  the speeds, each speed within ``[w_min, w_max]`` (``sitl.actuators``); the input held
+  over the RK4 step is the rotors' exact mean thrust and torques over that step.
+
+Either model may add a transport delay on the command (``cmd_delay_s``), battery sag of
+the produced thrust and torques (``thrust_sag_*``) and rotor drag linear in the velocity
+(``drag_n_s_m``, evaluated at the step's start and held over it like the disturbance).
 
 Events change mass, inertia or disturbance at scheduled times (cargo pick-up,
 disturbance steps) or add a disturbance for a while (gust); an event may instead be timed
@@ -32,6 +41,7 @@ import math
 from dataclasses import dataclass, field
 
 from offboard.types import IDENTITY3, Mat3, Vec3, VehicleState
+from sitl.actuators import DelayLine, RotorParams, Rotors, drag_accel, sag_factor
 
 State = tuple[float, ...]  # 18 floats: p(3) v(3) R(9) w(3)
 
@@ -80,6 +90,12 @@ class PlantParams:
     ground: bool = False
     ground_z_m: float = 0.0
     events: tuple[Event, ...] = ()
+    actuator_model: str = "lag"  # lag | rotors (then ``rotors`` is required)
+    rotors: RotorParams | None = None
+    drag_n_s_m: Vec3 = (0.0, 0.0, 0.0)  # F_body = -diag(d) R^T v
+    cmd_delay_s: float = 0.0
+    thrust_sag_frac: float = 0.0  # thrust and torques scale by 1 - frac min(t / over_s, 1)
+    thrust_sag_over_s: float = 60.0
 
 
 def derivative(
@@ -223,7 +239,8 @@ class Plant:
     """A stepping plant: true parameters, events, actuator state, ground.
 
     ``step(thrust_cmd_n, torque_cmd_nm, dt_s)`` advances time by ``dt_s``.
-    Pure apart from its own state: no clock, no I/O.
+    Pure apart from its own state: no clock, no I/O. ``thrust_act_n`` and
+    ``torque_act_nm`` are the actuators' output at the end of the last step (before sag).
     """
 
     params: PlantParams
@@ -243,9 +260,22 @@ class Plant:
     _lag_dt_s: float = field(init=False, repr=False, default=-1.0)
     _lag_e: float = field(init=False, repr=False, default=0.0)
     _lag_mean_w: float = field(init=False, repr=False, default=0.0)
+    _rotors: Rotors | None = field(init=False, repr=False, default=None)
+    _delay: DelayLine | None = field(init=False, repr=False, default=None)
+    _drag: bool = field(init=False, repr=False, default=False)
 
     def __post_init__(self) -> None:
         p = self.params
+        if p.actuator_model == "rotors":
+            if p.rotors is None:
+                raise ValueError("actuator_model 'rotors' needs PlantParams.rotors")
+            self._rotors = Rotors(p.rotors)
+            self.thrust_act_n, self.torque_act_nm = p.rotors.wrench(self._rotors.thrusts())
+        elif p.actuator_model != "lag":
+            raise ValueError(f"actuator_model must be lag or rotors, got {p.actuator_model!r}")
+        if p.cmd_delay_s > 0.0:
+            self._delay = DelayLine(p.cmd_delay_s)
+        self._drag = any(d != 0.0 for d in p.drag_n_s_m)
         self.mass_kg = p.mass_kg
         self.j_kg_m2 = p.j_kg_m2
         self.b_v_m_s2 = p.b_v_m_s2
@@ -257,7 +287,7 @@ class Plant:
         self.on_ground = p.ground and self.s[PZ] >= p.ground_z_m - 1e-9
         if self._after_takeoff and not p.ground:
             self.lift_off(self.t_s)  # no ground: airborne from the start
-        if p.motor_tau_s <= 0.0:
+        if p.motor_tau_s <= 0.0 and self._rotors is None:
             self.thrust_act_n = 0.0
 
     def lift_off(self, t_s: float) -> None:
@@ -295,13 +325,47 @@ class Plant:
             bx, by, bz = bx + gx, by + gy, bz + gz
         return (bx, by, bz)
 
+    @property
+    def rotor_speeds(self) -> tuple[float, ...] | None:
+        """The rotors' speeds as fractions of ``w_max`` (PX4 quad X order); None for the
+        lag model."""
+        return None if self._rotors is None else tuple(self._rotors.u)
+
+    @property
+    def rotor_saturations(self) -> int:
+        """Steps in which a rotor's speed command was clipped to [w_min, w_max]."""
+        return 0 if self._rotors is None else self._rotors.saturated_steps
+
+    def set_actuators(self, thrust_n: float, torque_nm: Vec3) -> None:
+        """Start the actuators at the steady state of this command (lag state, rotor speeds
+        and the delay line), e.g. to begin in hover rather than with the motors at rest."""
+        torque = (float(torque_nm[0]), float(torque_nm[1]), float(torque_nm[2]))
+        if self._rotors is not None:
+            self._rotors.trim(thrust_n, torque)
+            self.thrust_act_n, self.torque_act_nm = self._rotors.params.wrench(
+                self._rotors.thrusts())
+        else:
+            self.thrust_act_n, self.torque_act_nm = float(thrust_n), torque
+        if self._delay is not None:
+            self._delay.fill(float(thrust_n), torque)
+
     def step(self, thrust_cmd_n: float, torque_cmd_nm: Vec3, dt_s: float) -> None:
         """Advance by ``dt_s`` with the command held (zero-order hold)."""
         if self._events and self._events[0].t_s <= self.t_s + 1e-12:
             self._apply_events()
         p = self.params
+        if self._delay is not None:
+            thrust_cmd_n, torque_cmd_nm = self._delay.push(self.t_s, thrust_cmd_n,
+                                                           torque_cmd_nm)
         tau = p.motor_tau_s
-        if tau > 0.0:
+        if self._rotors is not None:
+            # the rotors saturate by themselves; the collective limits only count clips
+            if thrust_cmd_n > p.thrust_max_n or thrust_cmd_n < p.thrust_min_n:
+                self.thrust_clips += 1
+            rotors = self._rotors
+            thrust, torque = rotors.step(thrust_cmd_n, torque_cmd_nm, dt_s)
+            self.thrust_act_n, self.torque_act_nm = rotors.params.wrench(rotors.thrusts())
+        elif tau > 0.0:
             if dt_s != self._lag_dt_s:
                 self._lag_dt_s = dt_s
                 self._lag_e = math.exp(-dt_s / tau)
@@ -320,15 +384,23 @@ class Plant:
             torque = torque_cmd_nm
             self.thrust_act_n = thrust
             self.torque_act_nm = torque
-        if thrust > p.thrust_max_n or thrust < p.thrust_min_n:
-            self.thrust_clips += 1
-            thrust = min(max(thrust, p.thrust_min_n), p.thrust_max_n)
-        tm = p.torque_max_nm
-        tx, ty, tz = torque
-        if not (-tm[0] <= tx <= tm[0] and -tm[1] <= ty <= tm[1] and -tm[2] <= tz <= tm[2]):
-            torque = (min(max(tx, -tm[0]), tm[0]), min(max(ty, -tm[1]), tm[1]),
-                      min(max(tz, -tm[2]), tm[2]))
+        if self._rotors is None:
+            if thrust > p.thrust_max_n or thrust < p.thrust_min_n:
+                self.thrust_clips += 1
+                thrust = min(max(thrust, p.thrust_min_n), p.thrust_max_n)
+            tm = p.torque_max_nm
+            tx, ty, tz = torque
+            if not (-tm[0] <= tx <= tm[0] and -tm[1] <= ty <= tm[1] and -tm[2] <= tz <= tm[2]):
+                torque = (min(max(tx, -tm[0]), tm[0]), min(max(ty, -tm[1]), tm[1]),
+                          min(max(tz, -tm[2]), tm[2]))
+        if p.thrust_sag_frac > 0.0:
+            f = sag_factor(self.t_s, p.thrust_sag_frac, p.thrust_sag_over_s)
+            thrust *= f
+            torque = (torque[0] * f, torque[1] * f, torque[2] * f)
         b = self.disturbance() if self._gusts else self.b_v_m_s2
+        if self._drag:
+            ax, ay, az = drag_accel(self.s[ROT], self.s[VEL], p.drag_n_s_m, self.mass_kg)
+            b = (b[0] + ax, b[1] + ay, b[2] + az)
         if p.ground:
             if self.on_ground:
                 # Resting on the ground: it pushes back until thrust lifts the weight.

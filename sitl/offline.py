@@ -22,6 +22,8 @@ from typing import Any
 
 from offboard.config import Mission
 from offboard.control.backstepping import BacksteppingController, PlantTruth
+from offboard.control.base import Controller
+from offboard.control.factory import make_controller
 from offboard.record import CSV_COLUMNS, FlightRecord, add_row, thrust_bounds
 from offboard.summary import expected_offset_m, summarize
 from offboard.trajectory import Trajectory, from_config
@@ -32,12 +34,12 @@ from sitl.rate_loop import RateLoop
 
 
 def simulate(mission: Mission, plant_cfg: PlantConfig, *, duration_s: float | None = None,
-             controller: BacksteppingController | None = None,
+             controller: Controller | None = None,
              trajectory: Trajectory | None = None) -> FlightRecord:
     """Fly ``mission`` against ``plant_cfg`` offline; every controller tick is recorded."""
     duration = mission.duration_s if duration_s is None else duration_s
     traj = trajectory or from_config(mission.trajectory)
-    ctrl = controller or BacksteppingController(mission.controller)
+    ctrl = controller or make_controller(mission)
     params = ctrl.params
     plant = Plant(plant_cfg.params, s=plant_cfg.initial_state)
     rate_loop = RateLoop(plant_cfg.rate_loop) if params.output == "rate" else None
@@ -102,10 +104,14 @@ def simulate_continuous(mission: Mission, plant_cfg: PlantConfig, duration_s: fl
     if p.output != "torque":
         raise ValueError("the continuous-time check needs torque output")
     pp = plant_cfg.params
-    if pp.events or pp.motor_tau_s > 0.0:
-        raise ValueError("the continuous-time check needs an event-free plant with ideal actuators")
+    if (pp.events or pp.motor_tau_s > 0.0 or pp.actuator_model != "lag" or pp.cmd_delay_s > 0.0
+            or pp.thrust_sag_frac > 0.0 or any(d != 0.0 for d in pp.drag_n_s_m)):
+        raise ValueError("the continuous-time check needs an event-free plant with ideal "
+                         "actuators (model lag, no lag, delay, sag or drag)")
     truth = PlantTruth(pp.mass_kg, pp.j_kg_m2, pp.b_v_m_s2)
-    ctrl = BacksteppingController(p)
+    ctrl = make_controller(mission)
+    if not isinstance(ctrl, BacksteppingController):
+        raise ValueError("the continuous-time check is the backstepping law's (controller.kind)")
     traj = from_config(mission.trajectory)
     m, j, b, g = pp.mass_kg, pp.j_kg_m2, pp.b_v_m_s2, pp.g_m_s2
 

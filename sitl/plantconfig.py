@@ -9,13 +9,14 @@ from typing import Any
 
 from offboard.config import REQUIRED, ConfigError, Schema, Spec, load, validate
 from offboard.geometry import euler_to_rot
+from sitl.actuators import RotorParams
 from sitl.dynamics import Event, PlantParams, State, make_state
 from sitl.rate_loop import RateLoopParams
 
 
 def _f(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
-       lo_open: bool = False, unit: str = "", nullable: bool = False) -> Spec:
-    return Spec("float", default, lo, hi, lo_open, False, None, nullable, unit)
+       lo_open: bool = False, unit: str = "", nullable: bool = False, doc: str = "") -> Spec:
+    return Spec("float", default, lo, hi, lo_open, False, None, nullable, unit, doc)
 
 
 def _v3(default: Any = REQUIRED, lo: float | None = None, hi: float | None = None, *,
@@ -32,7 +33,10 @@ PLANT_SCHEMA: Schema = {
     "g_m_s2": _f(9.8, 0.0, 100.0, lo_open=True, unit="m/s^2"),
     "physics_rate_hz": _f(1000.0, 10.0, 100000.0, unit="Hz"),
     "ground": Spec("bool", False),
-    "actuators": {
+    "actuators": {  # docs/plants.md
+        "model": Spec("str", "lag", choices=("lag", "rotors"),
+                      doc="lag: first-order lag on thrust and torques (motor_tau_s); rotors: "
+                          "four rotors, speed lag, thrust ~ speed^2, speed limits"),
         "motor_tau_s": _f(0.0, 0.0, 1.0, unit="s"),
         "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True),
         "thrust_min_n": _f(None, -1e5, 1e5, unit="N", nullable=True),
@@ -40,6 +44,21 @@ PLANT_SCHEMA: Schema = {
         "thrust_curve": {
             "kind": Spec("str", "linear", choices=("linear", "quadratic")),
             "quad_a": _f(1.0, 0.0, 1.0),
+        },
+        "rotors": {  # model rotors: an X quadrotor, thrust_max_n with every rotor at w_max
+            "arm_m": _f(None, 0.0, 100.0, lo_open=True, unit="m", nullable=True,
+                        doc="centre to rotor"),
+            "rotor_tau_s": _f(0.0, 0.0, 2.0, unit="s", doc="rotor speed's first-order lag"),
+            "yaw_torque_per_thrust_m": _f(0.016, 0.0, 10.0, lo_open=True, unit="m",
+                                          doc="km / kf"),
+            "idle_frac": _f(0.05, 0.0, 0.9, doc="w_min / w_max"),
+        },
+        "drag_n_s_m": Spec("any", 0.0, doc="rotor drag F_body = -diag(d) R^T v: a number or "
+                                           "[dx, dy, dz], each in [0, 1e4] N/(m/s)"),
+        "cmd_delay_s": _f(0.0, 0.0, 1.0, unit="s", doc="transport delay of the command"),
+        "thrust_sag": {  # battery sag: thrust and torques scale by 1 - frac min(t/over_s, 1)
+            "frac": _f(0.0, 0.0, 0.9),
+            "over_s": _f(60.0, 0.0, 1e6, lo_open=True, unit="s"),
         },
     },
     "autopilot": {
@@ -132,18 +151,61 @@ def _events(items: Any, file: str) -> tuple[Event, ...]:
     return tuple(out)
 
 
+def _drag(value: Any, file: str) -> tuple[float, float, float]:
+    """``actuators.drag_n_s_m``: one number for the three axes, or three."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        spec = Spec("float", REQUIRED, 0.0, 1e4, unit="N/(m/s)")
+        d = validate({"drag_n_s_m": value}, {"drag_n_s_m": spec}, file, "actuators.")
+        return (d["drag_n_s_m"],) * 3
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(file, "actuators.drag_n_s_m", value,
+                          "must be a number or [dx, dy, dz], each in [0, 1e4] N/(m/s)")
+    spec = Spec("vec3", REQUIRED, 0.0, 1e4, unit="N/(m/s)")
+    d = validate({"drag_n_s_m": value}, {"drag_n_s_m": spec}, file, "actuators.")
+    dx, dy, dz = d["drag_n_s_m"]
+    return (dx, dy, dz)
+
+
+def _rotors(a: dict[str, Any], file: str) -> RotorParams | None:
+    """The rotors of ``actuators.model: rotors`` (None for the lag model)."""
+    if a["model"] != "rotors":
+        return None
+    r = a["rotors"]
+    if a["thrust_max_n"] is None:
+        raise ConfigError(file, "actuators.thrust_max_n", None,
+                          "is required with actuators.model rotors: the thrust of the four "
+                          "rotors at full speed")
+    if r["arm_m"] is None:
+        raise ConfigError(file, "actuators.rotors.arm_m", None,
+                          "is required with actuators.model rotors: centre to rotor, m")
+    return RotorParams(thrust_max_n=a["thrust_max_n"], arm_m=r["arm_m"],
+                       rotor_tau_s=r["rotor_tau_s"],
+                       yaw_torque_per_thrust_m=r["yaw_torque_per_thrust_m"],
+                       idle_frac=r["idle_frac"])
+
+
 def _build(d: dict[str, Any], file: str) -> PlantConfig:
     a = d["actuators"]
+    rotors = _rotors(a, file)
     tmax = math.inf if a["thrust_max_n"] is None else a["thrust_max_n"]
     tmin = -math.inf if a["thrust_min_n"] is None else a["thrust_min_n"]
+    if rotors is not None and a["thrust_min_n"] is None:
+        tmin = rotors.thrust_min_n  # every rotor at idle
     if not tmin < tmax:
         raise ConfigError(file, "actuators.thrust_min_n", tmin,
                           f"must be < actuators.thrust_max_n = {tmax:g}")
+    tq = a["torque_max_nm"]
+    if tq is None and rotors is not None:
+        tq = rotors.torque_max_nm()  # from the geometry
+    sag = a["thrust_sag"]
     params = PlantParams(
         mass_kg=d["mass_kg"], j_kg_m2=d["j_kg_m2"], b_v_m_s2=d["b_v_m_s2"], g_m_s2=d["g_m_s2"],
         motor_tau_s=a["motor_tau_s"], thrust_max_n=tmax, thrust_min_n=tmin,
-        torque_max_nm=a["torque_max_nm"] or (math.inf, math.inf, math.inf),
+        torque_max_nm=tq or (math.inf, math.inf, math.inf),
         ground=d["ground"], events=_events(d["events"], file),
+        actuator_model=a["model"], rotors=rotors, drag_n_s_m=_drag(a["drag_n_s_m"], file),
+        cmd_delay_s=a["cmd_delay_s"], thrust_sag_frac=sag["frac"],
+        thrust_sag_over_s=sag["over_s"],
     )
     ini = d["initial"]
     s0 = make_state(ini["pos_ned_m"], ini["vel_ned_m_s"], euler_to_rot(*ini["euler_rad"]),
@@ -165,8 +227,9 @@ DIALECT_VERSIONS = {"px4": (1, 13, 3), "ardupilot": (4, 5, 0)}
 def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
     """The SITL's :class:`sitl.autopilot.AutopilotConfig` from a plant config.
 
-    Needs finite ``actuators.thrust_max_n`` and ``actuators.torque_max_nm``: the
-    MAVLink setpoints are normalized and the SITL scales them by these maxima.
+    Needs finite ``actuators.thrust_max_n`` and ``actuators.torque_max_nm`` (with
+    ``model: rotors`` the torques default to the geometry's): the MAVLink setpoints are
+    normalized and the SITL scales them by these maxima.
     """
     from offboard.thrustcurve import ThrustCurve
     from sitl.autopilot import AutopilotConfig, known_param_names, param_table
@@ -177,7 +240,10 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
     if a["thrust_max_n"] is None:
         raise ConfigError(file, "actuators.thrust_max_n", None,
                           "is required for the MAVLink SITL: normalized thrust is scaled by it")
-    if a["torque_max_nm"] is None:
+    # given, or (model rotors) from the geometry
+    torque_max = a["torque_max_nm"] if a["torque_max_nm"] is not None else (
+        cfg.params.torque_max_nm if all(map(math.isfinite, cfg.params.torque_max_nm)) else None)
+    if torque_max is None:
         raise ConfigError(file, "actuators.torque_max_nm", None,
                           "is required for the MAVLink SITL: normalized torques are scaled by it")
     ap = d["autopilot"]
@@ -196,7 +262,7 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
     params = ap["params"]
     if not isinstance(params, dict):
         raise ConfigError(file, "autopilot.params", params, "must be a mapping NAME: value")
-    known = {p.name: p for p in param_table(dia, cfg.rate_loop, version, a["torque_max_nm"])}
+    known = {p.name: p for p in param_table(dia, cfg.rate_loop, version, torque_max)}
     others = known_param_names()  # the other dialect's (or version's): kept for it
     for name, value in params.items():
         p = known.get(name)
@@ -218,7 +284,7 @@ def autopilot_config(cfg: PlantConfig, dialect: str | None = None) -> Any:
     return AutopilotConfig(
         dialect=dia, version=version,
         thrust_curve=ThrustCurve(a["thrust_max_n"], tc["kind"], tc["quad_a"]),
-        torque_max_nm=a["torque_max_nm"],
+        torque_max_nm=torque_max,
         hover_mass_kg=ap["hover_mass_kg"] or d["mass_kg"],
         rate_loop=cfg.rate_loop,
         param_overrides=tuple((k, float(v)) for k, v in params.items()),

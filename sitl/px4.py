@@ -70,9 +70,10 @@ from offboard.link.protocol import (
     TM_YAW_RATE_IGNORE,
 )
 from offboard.types import Vec3
-from sitl.autopilot import Autopilot, Param, Setpoint, rate_gain_params
+from sitl.autopilot import Autopilot, Setpoint
 from sitl.dynamics import OMEGA, POS, PZ, ROT
-from sitl.rate_loop import RateLoopParams
+from sitl.paramtables import PX4_MAIN_SINCE, PX4_RATE_K_NAMES
+from sitl.paramtables import PX4_RATE_PARAM_NAMES as RATE_PARAM_NAMES
 
 # The PX4 modes this SITL emulates, a selection from the protocol table
 # (protocol.PX4_MAIN_MODES / PX4_AUTO_SUB_MODES): every main mode up to STABILIZED and
@@ -90,7 +91,7 @@ PX4_TERMINATION = (PX4_MAIN_TERMINATION, 0)
 MAV_STATE_FLIGHT_TERMINATION = 7  # MAV_STATE (common.xml)
 MAV_SEVERITY_CRITICAL = 2  # MAV_SEVERITY (common.xml): PX4's mavlink_log_critical
 # The commander rewrite (HealthAndArmingChecks, failsafe framework) came with 1.14.
-MAIN_SINCE = (1, 14, 0)
+MAIN_SINCE = PX4_MAIN_SINCE
 # SET_ATTITUDE_TARGET's attitude path refuses a quaternion of squared norm below this.
 MIN_Q_NORM2 = 1e-6
 # Failsafe actions (this module's names): what each parameter value selects.
@@ -102,59 +103,6 @@ OBL_RC_ACT_MAIN = {0: "rc", 1: "rc", 2: "rc", 3: RTL, 4: LAND, 5: HOLD, 6: TERMI
 NAV_RCL_ACT_MAIN = {0: RTL, 1: HOLD, 2: RTL, 3: LAND, 5: TERMINATE, 6: DISARM}
 # state_machine_helper.cpp (1.13): set_offboard_loss_nav_state, COM_OBL_ACT
 OBL_ACT_113 = {-1: NONE, 0: LAND, 1: HOLD, 2: RTL, 3: TERMINATE, 4: TERMINATE}
-
-RATE_PARAM_NAMES = tuple((f"MC_{ax}RATE_P", f"MC_{ax}RATE_I", f"MC_{ax}RATE_D",
-                          f"MC_{ax}RATE_FF", f"MC_{a}R_INT_LIM")
-                         for ax, a in (("ROLL", "R"), ("PITCH", "P"), ("YAW", "Y")))
-
-
-def px4_params(rl: RateLoopParams, version: tuple[int, int, int],
-               torque_max_nm: Vec3 | None) -> list[Param]:
-    """PX4's parameters this SITL serves, with PX4's defaults (commander_params.c,
-    rtl_params.c, mission_params.c, multicopter_*_params.c; RTL_* and NAV_ACC_RAD as
-    ``rc.mc_defaults`` sets them for multicopters)."""
-    main = version >= MAIN_SINCE
-    fs = [Param("COM_OBL_RC_ACT", 0, 0 if main else -1, 7, "", "offboard loss action",
-                True),
-          Param("NAV_RCL_ACT", 2, 0, 6, "", "RC loss action", True),
-          Param("COM_RCL_EXCEPT", 0, 0, 31 if main else 7, "", "RC loss exceptions "
-                "(no RC in this SITL: not used)", True)]
-    if not main:
-        fs.insert(0, Param("COM_OBL_ACT", 0, -1, 4, "", "offboard loss action, no RC",
-                           True))
-    return [
-        Param("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint loss timeout"),
-        *fs,
-        Param("SIM_FS_HOLD_T", 0.0, 0.0, 600.0, "s",
-              "SITL only: hold this long before the offboard loss action"),
-        Param("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "auto-disarm delay after landing"),
-        Param("MPC_LAND_SPEED", 0.7, 0.1, 5.0, "m/s", "land descent speed"),
-        Param("MPC_TKO_SPEED", 1.5, 0.1, 5.0, "m/s", "takeoff climb speed"),
-        Param("MIS_TAKEOFF_ALT", 2.5, 0.0, 1000.0, "m", "default takeoff altitude"),
-        Param("MPC_XY_CRUISE", 5.0, 0.1, 20.0, "m/s", "auto horizontal speed"),
-        Param("MPC_Z_V_AUTO_UP", 3.0, 0.1, 8.0, "m/s", "auto climb speed"),
-        Param("MPC_Z_V_AUTO_DN", 1.5, 0.1, 4.0, "m/s", "auto descent speed"),
-        Param("RTL_RETURN_ALT", 30.0, 0.0, 150.0, "m", "return altitude above home"),
-        Param("RTL_DESCEND_ALT", 10.0, 2.0, 100.0, "m", "return loiter altitude"),
-        Param("RTL_MIN_DIST", 10.0, 0.5, 100.0, "m", "return cone: minimum distance"),
-        Param("RTL_CONE_ANG", 45, 0, 90, "deg", "return cone half angle", True),
-        Param("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "acceptance radius"),
-        Param("MPC_THR_HOVER", 0.5, 0.1, 0.8, "", "hover thrust (the SITL's modes use "
-              "autopilot.hover_mass_kg, as the hover thrust estimator would learn it)"),
-        Param("THR_MDL_FAC", 0.0, 0.0, 1.0, "", "thrust model factor: the SITL inverts it "
-              "before the plant's thrust curve"),
-        Param("MPC_XY_P", 0.95, 0.0, 5.0, "1/s", "position gain"),
-        Param("MPC_XY_VEL_P", 3.0, 0.0, 20.0, "1/s", "velocity gain"),
-        Param("MPC_Z_P", 1.0, 0.0, 5.0, "1/s", "altitude gain"),
-        Param("MPC_Z_VEL_P", 4.0, 0.0, 20.0, "1/s", "vertical velocity gain"),
-        Param("MPC_Z_VEL_I", 2.0, 0.0, 20.0, "1/s^2", "vertical velocity integral gain"),
-        Param("MPC_TILTMAX_AIR", 35.0, 5.0, 89.0, "deg", "maximum tilt in auto modes"),
-        Param("MC_ROLL_P", 6.5, 0.0, 30.0, "1/s", "roll attitude gain"),
-        Param("MC_PITCH_P", 6.5, 0.0, 30.0, "1/s", "pitch attitude gain"),
-        Param("MC_YAW_P", 2.8, 0.0, 30.0, "1/s", "yaw attitude gain"),
-        *rate_gain_params(RATE_PARAM_NAMES, rl, torque_max_nm, "normalized torque"),
-    ]
-
 
 def thrust_model_inverse(u: float, fac: float) -> float:
     """PX4's thrust model (THR_MDL_FAC, ``rel_thrust = f u^2 + (1 - f) u``) inverted: the
@@ -171,6 +119,7 @@ class Px4Autopilot(Autopilot):
 
     dialect = "px4"
     rate_param_names = RATE_PARAM_NAMES
+    rate_scale_names = PX4_RATE_K_NAMES
     initial_mode = PX4_POSCTL
 
     def __post_init__(self) -> None:

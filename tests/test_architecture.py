@@ -15,13 +15,14 @@ PACKAGES = ("offboard", "sitl", "offboard_lab")
 # modules that are the pure core: no clock, no sockets, no pymavlink of their own
 PURE = ("offboard.types", "offboard.geometry", "offboard.thrustcurve", "offboard.trajectory",
         "offboard.control", "offboard.mission", "offboard.preflight", "offboard.summary",
+        "offboard.design", "sitl.actuators",
         "offboard.record", "sitl.dynamics", "sitl.rate_loop", "sitl.autopilot")
 IMPURE_IMPORTS = ("time", "socket", "select", "signal", "subprocess", "threading")
 # the only places allowed to import pymavlink
 PYMAVLINK_OK = ("offboard.link", "sitl.server")
 # cohesive modules allowed over MAX_LINES (each says why in its docstring)
 MAX_LINES = 520
-LONG_OK = {"offboard.mission.fsm", "offboard.trajectory",
+LONG_OK = {"offboard.mission.fsm", "offboard.trajectory", "offboard.config.mission",
            "offboard.control.backstepping", "sitl.server", "sitl.autopilot"}
 
 

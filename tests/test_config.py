@@ -47,7 +47,7 @@ MISSION_CASES = [
      "controller.rate_output.latency_compensation", "one of"),
     ({"controller.rate_output.latency_s": 0.5}, "controller.rate_output.latency_s",
      "[0, 0.2] s"),
-    ({"controller.gains": {"k1": 1}}, "controller.gains", "unknown key"),
+    ({"controller.gainz": {"k1": 1}}, "controller.gainz", "unknown key"),
     ({"controller.k_1": 5.0}, "controller.k_1", "did you mean 'k1'"),
     ({"vehicle.m_min_kg": -0.1}, "vehicle.m_min_kg", "(0, 10000] kg"),
     ({"vehicle.m_min_kg": 0.3}, "vehicle.m_max_kg", "must be > vehicle.m_min_kg"),

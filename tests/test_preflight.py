@@ -73,10 +73,10 @@ def test_refuse_thrust_mission_is_refused_with_numbers() -> None:
     r = check(m, n_samples=N)
     assert not r.ok and len(r.reasons) == 1
     why = r.reasons[0]
-    assert "rigorous thrust bound" in why and "exceeds" in why
-    assert f"{r.thrust_bound_rigorous_n:.3f} N" in why and "4.000 N (mission)" in why
-    assert "(28) is 5.04" in why
-    assert r.thrust_max_source == "mission" and r.warnings == []
+    assert "the plan needs up to" in why and f"{r.plan_thrust_need_n:.3f} N" in why
+    assert f"rigorous bound {r.thrust_bound_rigorous_n:.3f} N" in why
+    assert "4.000 N (mission)" in why and "(28) is 5.04" in why
+    assert r.plan_thrust_need_n > 4.0 and r.thrust_max_source == "mission"
 
 
 def test_the_plant_thrust_takes_precedence(tmp_path: Path) -> None:
@@ -85,18 +85,19 @@ def test_the_plant_thrust_takes_precedence(tmp_path: Path) -> None:
     assert r.ok and r.thrust_max_n == 8.0 and r.thrust_max_source == "plant"
     assert any("differs from the plant's" in w for w in r.warnings)
     unlimited = check(load_mission(CASE_I), math.inf, n_samples=N)
-    assert unlimited.ok and unlimited.warnings == []
-    # Between (28) and the rigorous bound: (28) alone would fly it; the rigorous bound refuses.
+    assert unlimited.ok and not any("thrust" in w for w in unlimited.warnings)
+    # Between (28) and the rigorous bound: the plan needs less, so it flies, with a warning
+    # naming the rigorous bound (issue 10: the rigorous bound refused what flies).
     weak = check(load_mission(CASE_I), 6.0, n_samples=N)
     assert weak.thrust_bound_paper_n < 6.0 < weak.thrust_bound_rigorous_n
-    assert not weak.ok and weak.reasons[0].startswith(
-        f"the rigorous thrust bound {weak.thrust_bound_rigorous_n:.3f} N exceeds the vehicle's "
-        f"maximum thrust 6.000 N (plant)")
+    assert weak.ok and any(w.startswith(
+        f"the rigorous thrust bound {weak.plan_thrust_bound_rigorous_n:.3f} N exceeds the "
+        f"vehicle's maximum thrust 6.000 N (plant)") for w in weak.warnings), weak.warnings
 
 
 def test_bound_exactly_at_the_limit(tmp_path: Path) -> None:
     r = check(load_mission(CASE_I), n_samples=N)
-    b = r.plan_thrust_bound_rigorous_n
+    b = r.plan_thrust_need_n
     assert check(load_mission(CASE_I), b * 1.001, n_samples=N).ok
     assert not check(load_mission(CASE_I), b * 0.999, n_samples=N).ok
 
@@ -126,10 +127,10 @@ def test_sampling_margin_boundary(tmp_path: Path, delta: float, ok: bool) -> Non
 def test_fast_takeoff_is_refused_on_the_plan(tmp_path: Path) -> None:
     m = _mission(tmp_path, {"takeoff": {"duration_s": 0.8}, "vehicle.thrust_max_n": 7.5})
     r = check(m, n_samples=N)
-    assert r.thrust_bound_rigorous_n < 7.5 < r.plan_thrust_bound_rigorous_n
+    assert r.thrust_bound_rigorous_n < 7.5 < r.plan_thrust_need_n
     assert not r.ok
-    assert any("takeoff and landing transitions" in x and "takeoff.duration_s = 0.8" in x
-               for x in r.reasons), r.reasons
+    assert any("takeoff and landing transitions need the most" in x
+               and "takeoff.duration_s = 0.8" in x for x in r.reasons), r.reasons
     assert any("tilt" in x for x in r.reasons)
 
 
@@ -150,10 +151,14 @@ def test_trajectory_leaving_the_geofence(tmp_path: Path) -> None:
     assert check(inside, 10.0, n_samples=N).ok
 
 
-def test_rate_output_without_feed_forward_warns(tmp_path: Path) -> None:
+def test_rate_output_without_the_inner_loop_warns(tmp_path: Path) -> None:
+    """Without the motors' lag and the rate loop the loop's stability cannot be checked:
+    the check says so instead of passing silently."""
     m = _mission(tmp_path, {"controller.output": "rate"})
     r = check(m, 10.0, n_samples=N)
-    assert r.ok and any("tau_ff_s" in w for w in r.warnings)
+    assert r.ok and any("stability was not checked" in w and "actuator_tau_s" in w
+                        for w in r.warnings)
+    assert r.stability is not None and not r.stability["checked"]
 
 
 def test_report_dict_and_table(tmp_path: Path) -> None:
@@ -188,4 +193,7 @@ def test_bundled_missions_pass_except_the_refusal() -> None:
         else:
             verdicts[f.stem] = check(m, n_samples=N).ok
     assert verdicts.pop("refuse_thrust") is False
+    # the heavy lifter's 120 ms motors behind PX4's default rate loop: gains: auto finds no
+    # delta with the required delay margin, and says so (docs/design.md, README zoo table)
+    assert verdicts.pop("heavy_lift") is False
     assert all(verdicts.values()), verdicts

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import offboard.config.baselines as bl
 from offboard.config.schema import (
     REQUIRED,
     ConfigError,
@@ -106,6 +107,9 @@ def validate_trajectory(doc: Any, file: str, prefix: str = "trajectory.") -> dic
 
 CONTROLLER_SCHEMA: Schema = {
     "output": _choice("torque", "torque", "rate"),
+    # auto: k1 k2 k3 zeta sigma_max delta, the adaptation rates, tau_ff, the clip and the
+    # bias compensation designed from the vehicle section (offboard.design, docs/design.md)
+    "gains": _choice("explicit", "explicit", "auto"),
     "rate_hz": _f(250.0, 1.0, 10000.0, unit="Hz"),
     "k1": _f(5.0, 0.0, 1e3, lo_open=True),
     "k2": _f(3.0, 0.0, 1e3, lo_open=True),
@@ -114,13 +118,18 @@ CONTROLLER_SCHEMA: Schema = {
     "sigma_max": _f(1.5, 0.0, 1e3, lo_open=True, unit="m/s^2"),
     "delta": _f(0.05, 0.0, 10.0, lo_open=True, unit="m/s"),
     "g_m_s2": _f(9.8, 0.0, 100.0, lo_open=True, unit="m/s^2"),
-    "adaptive": Spec("bool", True),
+    **bl.CONTROLLER_KEYS,  # kind, adaptive (its deprecated alias), se3, cascade
     "adaptation": {
         "gamma1": _f(0.8, 0.0, 1e6),
         "gamma2": _f(0.01, 0.0, 1e6),
         "lambda1": _v3((0.01, 0.01, 0.01), 0.0, 1e6),
         "lambda2": _v3((0.01, 0.01, 0.01), 0.0, 1e6),
         "gamma_beta": Spec("vec2", (0.01, 0.01), 0.0, 1e6),
+        # gains: auto: scale-free rates (null: the design rule's default)
+        "mass_tau_s": _f(None, 0.0, 1e4, lo_open=True, unit="s", nullable=True,
+                         doc="time constant of the mass estimate about hover"),
+        "disturbance_tau_s": _f(None, 0.0, 1e6, lo_open=True, unit="s", nullable=True,
+                                doc="time constant of the disturbance estimate"),
     },
     "initial": {
         "m_hat_kg": _f(0.15, 0.0, 1e4, lo_open=True, unit="kg"),
@@ -153,16 +162,30 @@ CONTROLLER_SCHEMA: Schema = {
 VEHICLE_SCHEMA: Schema = {
     "m_min_kg": _f(0.1, 0.0, 1e4, lo_open=True, unit="kg"),
     "m_max_kg": _f(0.3, 0.0, 1e4, lo_open=True, unit="kg"),
+    "m_nominal_kg": bl.M_NOMINAL_SPEC,
     "bbar_m_s2": _f(1.0, 0.0, 100.0, lo_open=True, unit="m/s^2"),
     "j_nominal_kg_m2": _v3((6.5e-4, 6.5e-4, 1.3e-3), 0.0, 1e3, lo_open=True, unit="kg m^2"),
     "thrust_max_n": _f(None, 0.0, 1e5, lo_open=True, unit="N", nullable=True,
                        doc="the vehicle's maximum collective thrust (normalized thrust 1.0)"),
     "torque_max_nm": Spec("vec3", None, 0.0, 1e3, lo_open=True, nullable=True, unit="N m",
                           doc="body torque at normalized torque 1.0, per axis (roll, pitch, yaw)"),
+    "actuator_tau_s": _f(None, 0.0, 2.0, unit="s", nullable=True,
+                         doc="motor time constant (thrust and torques follow with this lag)"),
+    "rate_loop_tau_s": _f(None, 0.0, 1.0, lo_open=True, unit="s", nullable=True,
+                          doc="the autopilot's rate loop as P-only: kp = 1 / rate_loop_tau_s"),
+    "rate_loop_pid": Spec("vec3", None, 0.0, 1e5, nullable=True,
+                          doc="the autopilot's roll/pitch rate PID in angular-acceleration "
+                              "units: [kp 1/s, ki 1/s^2, kd]"),
     "thrust_curve": {
         "kind": _choice("linear", "linear", "quadratic"),
         "quad_a": _f(1.0, 0.0, 1.0, doc="quadratic share: T = T_max (a u^2 + (1 - a) u)"),
     },
+    # hover: thrust_max_n = hover_mass_kg g / the autopilot's hover throttle, read at
+    # connection (PX4 MPC_THR_HOVER, ArduCopter MOT_THST_HOVER; docs/autopilot-params.md)
+    "thrust_calibration": _choice("none", "none", "hover"),
+    "hover_mass_kg": _f(None, 0.0, 1e4, lo_open=True, unit="kg", nullable=True,
+                        doc="the mass the hover throttle was tuned or learned at "
+                            "(null: m_nominal_kg)"),
 }
 
 
@@ -185,6 +208,9 @@ LINK_SCHEMA: Schema = {
                               doc="no HEARTBEAT for this long: no link (at start) / link lost"),
     "signing_key_file": Spec("str", None, nullable=True,
                              doc="MAVLink 2 signing key file (32 bytes, or 64 hex digits)"),
+    "latency_s": _f(0.0, 0.0, 1.0, unit="s",
+                    doc="expected delay from the state's sample to its setpoint acting "
+                        "(the stability check and gains: auto use it)"),
     "quiet_streams": Spec("bool", True,
                           doc="turn off, on this link, the telemetry streams the app does not "
                               "read (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, "
@@ -274,6 +300,7 @@ class LinkConfig:
     heartbeat_timeout_s: float = 5.0
     signing_key_file: str | None = None
     quiet_streams: bool = True
+    latency_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -287,6 +314,7 @@ class VehicleConfig:
 
     m_min_kg: float = 0.1
     m_max_kg: float = 0.3
+    m_nominal_kg: float = 0.2  # resolved: null in the file = the middle of the mass range
     bbar_m_s2: float = 1.0
     j_nominal_kg_m2: tuple[float, float, float] = (6.5e-4, 6.5e-4, 1.3e-3)
     thrust_max_n: float | None = None
@@ -294,6 +322,11 @@ class VehicleConfig:
     thrust_curve: ThrustCurve | None = None
     thrust_curve_kind: str = "linear"
     thrust_curve_quad_a: float = 1.0
+    actuator_tau_s: float | None = None
+    rate_loop_tau_s: float | None = None
+    rate_loop_pid: tuple[float, float, float] | None = None
+    thrust_calibration: str = "none"  # "none" | "hover" (thrust_max_n from the autopilot)
+    hover_mass_kg: float | None = None  # None: m_nominal_kg
 
 
 @dataclass(frozen=True)
@@ -393,6 +426,9 @@ class Mission:
     latency_compensation: str = "off"  # "auto" | "off" | "fixed" (rate output only)
     latency_s: float = 0.0  # the horizon when "fixed"
     verdict: Any = None  # offboard.summary.VerdictLimits (None: its defaults)
+    controller_kind: str = "backstepping"  # controller.kind (docs/baselines.md)
+    design: Any = None  # offboard.design.gains.Design when controller.gains is auto
+    baseline: Any = None  # the Se3Params | CascadeParams of a baseline kind
 
 
 def _build_mission(d: dict[str, Any], file: str) -> Mission:
@@ -400,6 +436,11 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
     from offboard.summary import VerdictLimits
 
     c, v = d["controller"], d["vehicle"]
+    kind = bl.resolve_kind(c, file)
+    if c["gains"] == "auto":  # the design sets these (offboard.design.apply)
+        from offboard.design.apply import prepare_auto
+
+        c = prepare_auto(c, bl.nominal_mass(v, file), v["m_max_kg"])
     cross_check(file, "vehicle.m_max_kg", v["m_max_kg"], v["m_max_kg"] > v["m_min_kg"],
                 f"must be > vehicle.m_min_kg = {v['m_min_kg']:g}")
     m0 = c["initial"]["m_hat_kg"]
@@ -437,10 +478,15 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
         eps_beta_frac=pr["eps_beta_frac"], output=c["output"],
         rate_clip_rad_s=c["rate_output"]["clip_rad_s"], tau_ff_s=c["rate_output"]["tau_ff_s"],
         bias_compensation=c["bias_compensation"], yaw_mode=c["yaw"]["mode"],
-        yaw_kp=c["yaw"]["kp"], yaw_kd=c["yaw"]["kd"], adaptive=c["adaptive"],
+        yaw_kp=c["yaw"]["kp"], yaw_kd=c["yaw"]["kd"], adaptive=kind != "nonadaptive",
     )
     traj = validate_trajectory(d["trajectory"], file)
     vehicle, curve = _build_vehicle(v, file)
+    design = None
+    if c["gains"] == "auto":
+        from offboard.design.apply import auto_params
+
+        params, design = auto_params(params, vehicle, d, traj, file)
     return Mission(
         file=file, name=d["name"], duration_s=d["duration_s"], rate_hz=c["rate_hz"],
         controller=params, trajectory=traj, thrust_max_n=v["thrust_max_n"], raw=d,
@@ -450,14 +496,16 @@ def _build_mission(d: dict[str, Any], file: str) -> Mission:
         safety=_build_safety(d["safety"], file),
         latency_compensation=c["rate_output"]["latency_compensation"],
         latency_s=c["rate_output"]["latency_s"],
-        verdict=VerdictLimits(**d["verdict"]),
+        verdict=VerdictLimits(**d["verdict"]), controller_kind=kind, design=design,
+        baseline=bl.build_baseline(kind, c, vehicle.m_nominal_kg, jn, v["thrust_max_n"]),
     )
 
 
 def _build_vehicle(v: dict[str, Any], file: str) -> tuple[VehicleConfig, ThrustCurve | None]:
     tc = v["thrust_curve"]
     cross_check(file, "vehicle.thrust_curve.kind", tc["kind"],
-                tc["kind"] == "linear" or v["thrust_max_n"] is not None,
+                tc["kind"] == "linear" or v["thrust_max_n"] is not None
+                or v["thrust_calibration"] == "hover",
                 "a quadratic thrust curve needs vehicle.thrust_max_n (the thrust at 1.0)")
     curve = None
     if v["thrust_max_n"] is not None:
@@ -466,7 +514,10 @@ def _build_vehicle(v: dict[str, Any], file: str) -> tuple[VehicleConfig, ThrustC
         m_min_kg=v["m_min_kg"], m_max_kg=v["m_max_kg"], bbar_m_s2=v["bbar_m_s2"],
         j_nominal_kg_m2=v["j_nominal_kg_m2"], thrust_max_n=v["thrust_max_n"],
         torque_max_nm=v["torque_max_nm"], thrust_curve=curve, thrust_curve_kind=tc["kind"],
-        thrust_curve_quad_a=tc["quad_a"],
+        thrust_curve_quad_a=tc["quad_a"], m_nominal_kg=bl.nominal_mass(v, file),
+        actuator_tau_s=v["actuator_tau_s"], rate_loop_tau_s=v["rate_loop_tau_s"],
+        rate_loop_pid=v["rate_loop_pid"], thrust_calibration=v["thrust_calibration"],
+        hover_mass_kg=v["hover_mass_kg"],
     )
     return vehicle, curve
 

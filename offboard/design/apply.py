@@ -18,8 +18,14 @@ from offboard.design.gains import (
 from offboard.design.linear import delay_margin_s, linearize
 from offboard.types import Vec3
 
-__all__ = ["prepare_auto", "inner_loop", "plan_peak_acc", "design_for", "StabilityReport",
-           "stability"]
+__all__ = [
+    "StabilityReport",
+    "design_for",
+    "inner_loop",
+    "plan_peak_acc",
+    "prepare_auto",
+    "stability",
+]
 
 
 def prepare_auto(c: dict[str, Any], m_nominal_kg: float, m_max_kg: float) -> dict[str, Any]:
@@ -38,7 +44,7 @@ def inner_loop(vehicle: Any, latency_s: float, rate_hz: float, output: str,
         return "vehicle.actuator_tau_s is not set (the motors' time constant; 0 for ideal)"
     pid: tuple[float, float, float]
     if vehicle.rate_loop_pid is not None:
-        pid = tuple(vehicle.rate_loop_pid)  # type: ignore[assignment]
+        pid = tuple(vehicle.rate_loop_pid)
         if pid[0] <= 0.0:
             return "vehicle.rate_loop_pid[0] (kp) must be > 0"
     elif vehicle.rate_loop_tau_s is not None:
@@ -146,8 +152,9 @@ def stability(mission: Any) -> StabilityReport:
         worst_rho = max(worst_rho, lin.rho)
         worst_dm = min(worst_dm, dm)
     stable = all(c["stable"] for c in corners)
+    tol = max(0.25 / mission.rate_hz, 0.001)  # delay_margin_s's bisection tolerance
     return StabilityReport(True, "", corners, worst_rho, worst_dm, need, stable,
-                           stable and worst_dm < need)
+                           stable and worst_dm < need - tol)
 
 
 def with_design(params: ControllerParams, d: Design) -> ControllerParams:

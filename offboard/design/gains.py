@@ -15,7 +15,8 @@ The rule (``docs/design.md`` derives it):
    obeys ``(1 + A tau) e'' + A e' + B e = 0`` with ``tau = delta / g``,
    ``A = k2 s + k1 zeta s (k2 s zeta + 1)``, ``B = k1 s (1 + k2 s zeta)`` and ``s =
    sigma_max``; ``k1, k2`` place both roots at ``w_pos = w_att / 5`` (critical damping),
-   ``w_pos`` at most 3 rad/s (real roots need ``w_pos <= 2 / zeta``). ``zeta = 0.5`` (the paper's); ``sigma_max = max(1.5,
+   ``w_pos`` at most 3 rad/s (real roots need ``w_pos <= 2 / zeta``).
+   ``zeta = 0.5`` (the paper's); ``sigma_max = max(1.5,
    delta / (0.4 zeta))`` keeps the hover point ``sigma(z0) = delta / zeta`` in the
    saturation's linear part.
 3. **Adaptation in scale-free terms.** About hover the mass estimate converges with time
@@ -46,7 +47,7 @@ from offboard.control.backstepping import ControllerParams
 from offboard.design.linear import LoopModel, delay_margin_s, linearize
 from offboard.types import Vec3
 
-__all__ = ["InnerLoop", "Design", "design", "loop_models", "J_PAPER", "DELTA_PAPER"]
+__all__ = ["DELTA_PAPER", "J_PAPER", "Design", "InnerLoop", "design", "loop_models"]
 
 J_PAPER = 6.5e-4
 DELTA_PAPER = 0.05
@@ -153,8 +154,9 @@ def loop_models(p: ControllerParams, inner: InnerLoop, m_range_kg: tuple[float, 
     kp, ki, kd = inner.rate_pid
     js: list[Vec3] = [j_nom]
     if p.output == "torque":
-        js = [tuple(p.j_ratio_min * j for j in j_nom),  # type: ignore[misc]
-              tuple(p.j_ratio_max * j for j in j_nom)]
+        lo, hi = p.j_ratio_min, p.j_ratio_max
+        js = [(lo * j_nom[0], lo * j_nom[1], lo * j_nom[2]),
+              (hi * j_nom[0], hi * j_nom[1], hi * j_nom[2])]
     accs: list[Vec3] = [(0.0, 0.0, 0.0)]
     if math.hypot(*acc_peak_ned_m_s2) > 1e-6:
         accs.append(acc_peak_ned_m_s2)

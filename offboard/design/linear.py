@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -36,8 +37,14 @@ from offboard.control.backstepping import BacksteppingController, ControllerPara
 from offboard.control.predictor import LatencyPredictor
 from offboard.types import RateCommand, Reference, Vec3, VehicleState
 
-__all__ = ["LoopModel", "Linearization", "equilibrium", "tick_map", "linearize",
-           "delay_margin_s"]
+__all__ = [
+    "Linearization",
+    "LoopModel",
+    "delay_margin_s",
+    "equilibrium",
+    "linearize",
+    "tick_map",
+]
 
 NEUTRAL_TOL = 2e-6
 """Eigenvalues within this of 1 are neutral (estimates unobservable at the fixed point)."""
@@ -180,7 +187,7 @@ def equilibrium(p: ControllerParams, m: LoopModel) -> tuple[np.ndarray, np.ndarr
     return x, r0
 
 
-def tick_map(p: ControllerParams, m: LoopModel, r0: np.ndarray):  # type: ignore[no-untyped-def]
+def tick_map(p: ControllerParams, m: LoopModel, r0: np.ndarray) -> Any:
     """``F``: one controller tick of the closed loop on state vectors, a batch at once
     (``F(X)`` with one state per row; a 1-d ``x`` gives a 1-d result)."""
     lay = _layout(m)
@@ -278,7 +285,7 @@ def tick_map(p: ControllerParams, m: LoopModel, r0: np.ndarray):  # type: ignore
         ref = Reference(ref_t, tuple(0.5 * a * ref_t * ref_t for a in acc),  # type: ignore[arg-type]
                         tuple(a * ref_t for a in acc), acc)  # type: ignore[arg-type]
         ctrl.yaw_hold_rad = 0.0
-        cmd, est_dot, _ = ctrl.evaluate(st, ref, est)
+        cmd, est_dot, _ = ctrl.evaluate(st, ref, est)  # type: ignore[arg-type]
         if isinstance(cmd, RateCommand):
             u_now = np.array([cmd.thrust_n, *cmd.omega_frd_rad_s])
         else:
@@ -351,7 +358,7 @@ def _scales(p: ControllerParams, m: LoopModel, x0: np.ndarray) -> np.ndarray:
     return h
 
 
-def _jac(f, x0: np.ndarray, h: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _jac(f: Any, x0: np.ndarray, h: np.ndarray) -> np.ndarray:
     n = x0.size
     d = np.diag(h)
     out = f(np.vstack([x0 + d, x0 - d]))

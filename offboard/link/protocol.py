@@ -20,6 +20,7 @@ dialect name or a MAV_AUTOPILOT number.
 from __future__ import annotations
 
 import os
+import struct
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -117,6 +118,16 @@ MAV_STATE_CRITICAL: int = mavlink.MAV_STATE_CRITICAL
 
 MAV_PARAM_TYPE_INT32: int = mavlink.MAV_PARAM_TYPE_INT32
 MAV_PARAM_TYPE_REAL32: int = mavlink.MAV_PARAM_TYPE_REAL32
+# the integer MAV_PARAM_TYPEs (UINT8 .. INT64); REAL32 / REAL64 are the others
+MAV_PARAM_INT_TYPES: frozenset[int] = frozenset(
+    getattr(mavlink, f"MAV_PARAM_TYPE_{k}") for k in
+    ("UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "UINT64", "INT64"))
+# AUTOPILOT_VERSION.capabilities: INT parameters carried bytewise in PARAM_VALUE's float
+# (PX4 sets it: 0xe8ff measured on main; ArduPilot casts and sets neither bit)
+MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE: int = \
+    mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+MSG_PARAM_VALUE: int = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
+MSG_PARAM_ERROR: int = getattr(mavlink, "MAVLINK_MSG_ID_PARAM_ERROR", 345)
 
 # SET_ATTITUDE_TARGET type_mask bits
 TM_ROLL_RATE_IGNORE: int = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -299,6 +310,26 @@ def land_mode_of(d: Dialect) -> tuple[str, Mode]:
 def hold_mode_of(d: Dialect) -> tuple[str, Mode]:
     """The autopilot's hold: PX4 AUTO.LOITER, ArduCopter LOITER."""
     return ("AUTO.LOITER", PX4_HOLD) if d == "px4" else ("LOITER", (COPTER_LOITER, 0))
+
+
+def param_from_wire(value: float, param_type: int, bytewise: bool) -> float:
+    """PARAM_VALUE.param_value as the number it stands for. With ``bytewise`` (PX4's
+    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) an integer parameter's bits sit in the
+    float (``mavlink_parameters.cpp``: COM_OBL_RC_ACT 5 reads 7.0e-45); otherwise
+    (ArduPilot's ``GCS_Param.cpp``, a C cast) the float is the value."""
+    if not bytewise or param_type not in MAV_PARAM_INT_TYPES:
+        return float(value)
+    raw = struct.pack("<f", float(value))
+    signed = param_type in (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_INT16,
+                            mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_INT64)
+    return float(struct.unpack("<i" if signed else "<I", raw)[0])
+
+
+def param_to_wire(value: float, param_type: int, bytewise: bool) -> float:
+    """The PARAM_SET / PARAM_VALUE float that carries ``value`` (see :func:`param_from_wire`)."""
+    if not bytewise or param_type not in MAV_PARAM_INT_TYPES:
+        return float(value)
+    return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
 
 
 def version_int(major: int, minor: int, patch: int, kind: int = 255) -> int:

@@ -1,6 +1,6 @@
 """The flight state machine.
 
-One cohesive machine (about 650 lines): every phase handler shares the retry, timeout and
+One cohesive machine (about 1000 lines): every phase handler shares the retry, timeout and
 failure bookkeeping below, so it stays in one file; its records are in
 :mod:`offboard.mission.step`, its inputs in :mod:`offboard.mission.observe`, its outputs
 in :mod:`offboard.mission.actions`, the plan in :mod:`offboard.mission.plan`.
@@ -53,7 +53,8 @@ TRACK / DESCEND boundaries are that plan's.
 Phases
 ------
 
-WAIT_HEARTBEAT -> DETECT (AUTOPILOT_VERSION, optional) -> REQUEST_STREAMS
+WAIT_HEARTBEAT -> DETECT (AUTOPILOT_VERSION, optional; with ``read_params``, then the
+autopilot's parameters by name, :mod:`offboard.mission.params`) -> REQUEST_STREAMS
 (SET_MESSAGE_INTERVAL, failures are warnings) -> WAIT_STATE -> PREFLIGHT -> CONFIGURE
 (ArduPilot: GUID_OPTIONS bit 3) -> PRIME (``prime_s`` of setpoints) -> SET_MODE
 (OFFBOARD / GUIDED_NOGPS) -> ARM -> TAKEOFF -> TRACK -> DESCEND -> LAND (the
@@ -63,6 +64,14 @@ waits for ``landed_state`` ON_GROUND, then disarms. Side phases: REENTER (offboa
 left on its own, ``safety.reenter_offboard``), HOLD and KILL (safety actions).
 Every failure passes through RESTORE when a parameter was changed and the link is
 up, and ends in FAILED with an :class:`Outcome`.
+
+With ``read_params`` (the runner sets it) DETECT reads the dialect's parameters
+(:func:`offboard.autopilot_params.names_to_read`) before any other command, keeps
+:func:`offboard.autopilot_params.derive`'s facts in ``autopilot_facts``, refuses the
+flight (exit 2) on their refusals (a failsafe where nothing happens when the companion
+stops), and, with ``vehicle.thrust_calibration: hover``, replaces ``mission`` by the one with
+the hover-derived maximum thrust and ``preflight`` by its check: a runner normalizes the
+thrust with ``machine.mission`` from then on.
 
 REQUEST_STREAMS asks for the dialect's state messages (``protocol.STATE_MESSAGES``) at the
 controller's rate and EXTENDED_SYS_STATE at 10 Hz, and, with ``link.quiet_streams``,
@@ -94,6 +103,7 @@ import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+from offboard.autopilot_params import AutopilotFacts, VehicleHint, derive, names_to_read
 from offboard.link.protocol import (
     GUID_OPTIONS,
     GUID_OPTIONS_THRUST_AS_THRUST,
@@ -123,6 +133,7 @@ from offboard.link.protocol import (
     is_offboard,
     mode_name,
     torque_output_unsupported,
+    version_tuple,
 )
 from offboard.mission.actions import (
     NAV_LAND,
@@ -137,6 +148,7 @@ from offboard.mission.actions import (
     offboard_mode,
 )
 from offboard.mission.observe import RATE_WINDOW, AutopilotVersion, Observation
+from offboard.mission.params import ParamReader, calibrated, param_events
 from offboard.mission.plan import ReferencePlan, build_reference_plan
 from offboard.mission.step import EXIT_CODES, FsmOptions, Outcome, Phase, Step
 from offboard.preflight import check, sampling_refusal
@@ -227,10 +239,13 @@ class MissionFSM:
     """
 
     def __init__(self, mission: Mission, preflight: PreflightReport | None = None,
-                 options: FsmOptions | None = None) -> None:
+                 options: FsmOptions | None = None, *, read_params: bool = False) -> None:
         if preflight is None:
             preflight = check(mission)
         self.mission = mission
+        self.read_params = read_params
+        self.autopilot_facts: AutopilotFacts | None = None
+        self._reader: ParamReader | None = None
         self.preflight = preflight
         self.opts = options or FsmOptions()
         self.phase = Phase.WAIT_HEARTBEAT
@@ -518,6 +533,9 @@ class MissionFSM:
     def _on_detect(self) -> None:
         o = self._obs
         assert o.heartbeat is not None
+        if self._stage == "params":
+            self._on_params()
+            return
         hb_d = dialect_of(o.heartbeat.autopilot)
         want = self.mission.autopilot
         if want != "auto" and hb_d is not None and hb_d != want:
@@ -557,6 +575,42 @@ class MissionFSM:
             return
         else:
             self.dialect = hb_d
+        if self.read_params:
+            self._stage, self._ex = "params", None
+            self._on_params()
+            return
+        self._streams_next()
+
+    def _on_params(self) -> None:
+        """DETECT's parameter stage: read, derive, refuse or calibrate, then the streams."""
+        assert self.dialect is not None
+        av = self.autopilot_version
+        version = version_tuple(av.flight_sw_version) if av and av.flight_sw_version else None
+        if self._reader is None:
+            self._reader = ParamReader(names_to_read(self.dialect, version),
+                                       tries=self.opts.command_tries,
+                                       interval_s=min(0.5, self.opts.command_interval_s))
+        o = self._obs
+        if not self._reader.update(self._now, o.param_values, o.param_errors, self._actions):
+            return
+        facts = derive(self.dialect, self._reader.values, VehicleHint.of_mission(self.mission),
+                       version, self._reader.names)
+        self.autopilot_facts = facts
+        self._events.extend(param_events(facts))
+        if not facts.ok:
+            self._fail(Outcome.PREFLIGHT_REFUSED, "preflight refused: autopilot parameters: "
+                       + " ".join(x if x.endswith(".") else x + "." for x in facts.refusals))
+            return
+        cal = calibrated(self.mission, facts)
+        if cal is not None:
+            self.mission = cal
+            self.preflight = check(cal)
+            self._events.append(f"vehicle.thrust_max_n = {cal.vehicle.thrust_max_n:g} N from "
+                                f"the hover throttle; pre-flight check again: "
+                                f"{'OK' if self.preflight.ok else 'REFUSED'}")
+        self._streams_next()
+
+    def _streams_next(self) -> None:
         states = self.state_msg_ids
         self._queue = [(m, self.mission.rate_hz) for m in states]
         self._queue += list(self.opts.aux_streams)

@@ -1,9 +1,10 @@
 """What the runner has observed, as the state machine reads it.
 
 :class:`ObservationBuilder` keeps the latest heartbeat, version, landed state and state,
-and the acks and parameter values since the last call; :meth:`ObservationBuilder.build`
-turns them into one immutable :class:`Observation`. Pure: every time is given by the
-caller; messages are duck-typed (anything with ``get_type()`` and pymavlink's fields).
+and the acks, parameter values and parameter errors since the last call;
+:meth:`ObservationBuilder.build` turns them into one immutable :class:`Observation`.
+Pure: every time is given by the caller; messages are duck-typed (anything with
+``get_type()`` and pymavlink's fields).
 """
 
 from __future__ import annotations
@@ -14,7 +15,13 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from offboard.geometry import yaw_of
-from offboard.link.protocol import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED
+from offboard.link.protocol import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_AUTOPILOT_PX4,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+    param_from_wire,
+)
 from offboard.types import Vec3, VehicleState
 
 RATE_WINDOW = 20  # state intervals behind the measured stream rate
@@ -53,6 +60,7 @@ class Observation:
     autopilot_version: AutopilotVersion | None = None
     acks: tuple[tuple[int, int], ...] = ()
     param_values: Mapping[str, float] = field(default_factory=dict)
+    param_errors: Mapping[str, int] = field(default_factory=dict)  # PARAM_ERROR name -> error
     state_time_s: float | None = None
     state_rx_s: float | None = None
     pos_ned_m: Vec3 | None = None
@@ -73,13 +81,15 @@ class Observation:
 class ObservationBuilder:
     """Keeps what the runner reads and turns it into :class:`Observation` s.
 
-    Latest values stay until replaced; acks and parameter values are handed out
-    once (``build`` drains them). Pure: every time is given by the caller. Set
-    ``interrupt_requested`` (sticky) and ``safety_violation`` directly.
+    Latest values stay until replaced; acks, parameter values and parameter errors are
+    handed out once (``build`` drains them). An integer PARAM_VALUE is decoded bytewise
+    when the autopilot says so (AUTOPILOT_VERSION's PARAM_ENCODE_BYTEWISE; before a
+    version, a PX4 heartbeat), else read as cast (ArduPilot). Pure: every time is given
+    by the caller. Set ``interrupt_requested`` (sticky) and ``safety_violation`` directly.
     ``observe(msg, rx_s)`` takes a pymavlink-like message (``get_type()`` and its
     fields, duck-typed: nothing here imports pymavlink) and keeps HEARTBEAT (of the
     target only, and never one with MAV_AUTOPILOT_INVALID), COMMAND_ACK,
-    PARAM_VALUE, AUTOPILOT_VERSION and EXTENDED_SYS_STATE; state messages go
+    PARAM_VALUE, PARAM_ERROR, AUTOPILOT_VERSION and EXTENDED_SYS_STATE; state messages go
     through ``on_state`` (or ``build(now, state)``).
     """
 
@@ -100,6 +110,7 @@ class ObservationBuilder:
         self.state_rate_hz: float | None = None
         self._acks: list[tuple[int, int]] = []
         self._params: dict[str, float] = {}
+        self._param_errors: dict[str, int] = {}
 
     def on_heartbeat(self, hb: Heartbeat, rx_s: float) -> None:
         self.heartbeat, self.heartbeat_rx_s = hb, rx_s
@@ -109,6 +120,17 @@ class ObservationBuilder:
 
     def on_param(self, name: str, value: float) -> None:
         self._params[name] = float(value)
+
+    def on_param_error(self, name: str, error: int) -> None:
+        self._param_errors[name] = int(error)
+
+    @property
+    def params_bytewise(self) -> bool:
+        """Whether integer parameters come bytewise (see the class docstring)."""
+        if self.autopilot_version is not None:
+            return bool(self.autopilot_version.capabilities
+                        & MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        return self.heartbeat is not None and self.heartbeat.autopilot == MAV_AUTOPILOT_PX4
 
     def on_autopilot_version(self, v: AutopilotVersion) -> None:
         self.autopilot_version = v
@@ -148,10 +170,11 @@ class ObservationBuilder:
                     return False  # an answer to somebody else's command
             self.on_ack(msg.command, msg.result)  # type: ignore[attr-defined]
         elif t == "PARAM_VALUE":
-            name = msg.param_id  # type: ignore[attr-defined]
-            if isinstance(name, bytes):
-                name = name.decode("ascii", "replace")
-            self.on_param(name.rstrip("\x00"), msg.param_value)  # type: ignore[attr-defined]
+            value = param_from_wire(msg.param_value,  # type: ignore[attr-defined]
+                                    getattr(msg, "param_type", 0), self.params_bytewise)
+            self.on_param(_name(msg.param_id), value)  # type: ignore[attr-defined]
+        elif t == "PARAM_ERROR":
+            self.on_param_error(_name(msg.param_id), msg.error)  # type: ignore[attr-defined]
         elif t == "AUTOPILOT_VERSION":
             self.on_autopilot_version(AutopilotVersion(
                 msg.flight_sw_version, msg.capabilities))  # type: ignore[attr-defined]
@@ -174,7 +197,7 @@ class ObservationBuilder:
         obs = Observation(
             now_s=now_s, heartbeat=self.heartbeat, heartbeat_rx_s=self.heartbeat_rx_s,
             autopilot_version=self.autopilot_version, acks=tuple(self._acks),
-            param_values=dict(self._params),
+            param_values=dict(self._params), param_errors=dict(self._param_errors),
             state_time_s=None if st is None else st.t_s, state_rx_s=self.state_rx_s,
             pos_ned_m=None if st is None else st.pos_ned_m, yaw_rad=yaw,
             landed_state=self.landed_state, interrupt_requested=self.interrupt_requested,
@@ -183,4 +206,11 @@ class ObservationBuilder:
         )
         self._acks.clear()
         self._params.clear()
+        self._param_errors.clear()
         return obs
+
+
+def _name(raw: object) -> str:
+    """A MAVLink param_id (bytes or str, NUL padded) as text."""
+    name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+    return name.rstrip("\x00")

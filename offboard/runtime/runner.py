@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.config import Mission
-from offboard.control.backstepping import BacksteppingController
+from offboard.control.factory import make_controller
 from offboard.control.predictor import LatencyPredictor
 from offboard.link.connection import (
     Link,
@@ -99,9 +99,9 @@ class Runner:
         self.last_statustext = ""
         self.out = Path(opts.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.ctrl = BacksteppingController(mission.controller)
+        self.ctrl = make_controller(mission)
         self.stats = LinkStats()
-        self.machine = MissionFSM(mission, preflight)
+        self.machine = MissionFSM(mission, preflight, read_params=True)
         self.flightlog: FlightLog | None = None
         self.link: Link | None = None
         self.setpoints: SetpointSender | None = None
@@ -272,6 +272,9 @@ class Runner:
         now = self._clock()
         state_age = (time.monotonic() - self.state_rx_wall) if self.state_rx_wall else None
         step = self.machine.step(self.obs.build(now, st, state_age))
+        if self.machine.mission is not self.mission and self.setpoints is not None:
+            self.mission = self.machine.mission  # thrust_max_n from the hover throttle
+            self.setpoints.use(self.mission)
         for action in step.actions:
             self._do(action)
         for ev in step.events:
@@ -496,6 +499,8 @@ class Runner:
             "link_counters": dict(self.link.counters) if self.link else {},
             "phases": self.machine.phase_log,
             "preflight": self.machine.preflight.to_dict(),
+            "autopilot_params": (self.machine.autopilot_facts.to_dict()
+                                 if self.machine.autopilot_facts else None),
             "events": self.events,
             "signals": self.signals,
             "safety_trips": self.safety_trips,

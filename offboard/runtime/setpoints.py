@@ -27,15 +27,26 @@ class SetpointSender:
     def __init__(self, link: Link, mission: Mission) -> None:
         self.link = link
         self.target = (mission.link.target_sysid, mission.link.target_compid)
+        self.curve: ThrustCurve | None = None
+        self.use(mission)
+
+    def use(self, mission: Mission) -> None:
+        """Normalize with ``mission``'s vehicle (again, once the state machine has the
+        hover-derived maximum thrust: ``vehicle.thrust_calibration: hover``)."""
         v = mission.vehicle
+        self.torque_max_nm = v.torque_max_nm or (1.0, 1.0, 1.0)
         if v.thrust_curve is None and not v.thrust_max_n:
+            if getattr(v, "thrust_calibration", "none") == "hover":
+                return  # known once the autopilot's hover throttle is read
             raise ValueError("vehicle.thrust_max_n (or vehicle.thrust_curve) is required to "
                              "normalise the thrust")
         self.curve = v.thrust_curve or ThrustCurve(float(v.thrust_max_n or 0.0))
-        self.torque_max_nm = v.torque_max_nm or (1.0, 1.0, 1.0)
 
     def send(self, cmd: RateCommand | TorqueCommand, stamp_us: int) -> tuple[bool, bool]:
         """Send ``cmd`` stamped with the state time it answers; (thrust, torque) clipped."""
+        if self.curve is None:
+            raise RuntimeError("no maximum thrust to normalise with: the hover throttle was "
+                               "never read (vehicle.thrust_calibration: hover)")
         if isinstance(cmd, RateCommand):
             u, clipped = self.curve.to_normalized(cmd.thrust_n)
             self.link.send_attitude_target((stamp_us // 1000) & 0xFFFFFFFF, self.target,

@@ -23,6 +23,7 @@ landing:
   descend_to_m: 0.3
   autopilot_land: true
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: rate
   rate_hz: 100
   k1: 5.0

@@ -30,6 +30,7 @@ controller:
   sigma_max: 1.5
   delta: 0.2               # rate output through the rate loop + 20 ms lag (docs/rate-output.md)
   g_m_s2: 9.8
+  kind: backstepping       # or nonadaptive, se3, cascade (docs/baselines.md)
   bias_compensation: true  # cancels the predictable hover offset (0.155 m at delta 0.2)
   rate_output:
     clip_rad_s: 2.0        # per-axis clip: tames the transients of rate output

@@ -4,6 +4,7 @@ name: link_case_i
 description: Sec. V case i over MAVLink (torque output at 1 kHz), 20 s of tracking
 duration_s: 20
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: torque
   rate_hz: 1000
   k1: 5.0

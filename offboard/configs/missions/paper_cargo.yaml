@@ -4,6 +4,7 @@ name: paper_cargo
 description: adaptive law under cargo mass steps 0.2 -> 0.25 -> 0.30 kg
 duration_s: 60
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: torque
   rate_hz: 1000
   k1: 5.0

@@ -5,7 +5,7 @@ description: non-adaptive comparison law (stands in for the paper's [10]), m kno
 duration_s: 60
 controller:
   output: torque
-  adaptive: false     # adaptation off, estimates fixed at the nominal truth
+  kind: nonadaptive   # adaptation off, estimates fixed at the nominal truth
   rate_hz: 1000
   k1: 5.0
   k2: 3.0

@@ -4,6 +4,7 @@ name: paper_case_i
 description: Sec. V case i, torque output at 1 kHz
 duration_s: 60
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: torque
   rate_hz: 1000
   k1: 5.0

@@ -9,6 +9,7 @@ duration_s: 30
 autopilot: px4
 link:
   url: udpin:127.0.0.1:14540
+  latency_s: 0.01
   target_sysid: 1
   target_compid: 1
   compid: 191
@@ -22,46 +23,12 @@ landing:
   descend_to_m: 0.3
   autopilot_land: true
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: rate
   rate_hz: 100
-  k1: 5.0
-  k2: 2.0
-  k3: 4.0
-  zeta: 0.5
-  sigma_max: 1.0
-  delta: 0.3
-  g_m_s2: 9.8
-  bias_compensation: true
+  gains: auto          # designed from the vehicle section (docs/design.md)
   rate_output:
-    clip_rad_s: 2.0
-    tau_ff_s: 0.04
     latency_compensation: auto
-  adaptation:
-    gamma1: 0.032
-    gamma2: 0.01
-    lambda1:
-    - 0.01
-    - 0.01
-    - 0.01
-    lambda2:
-    - 0.01
-    - 0.01
-    - 0.01
-    gamma_beta:
-    - 0.01
-    - 0.01
-  initial:
-    m_hat_kg: 1.0
-    b_hat_m_s2:
-    - 0.0
-    - 0.0
-    - 0.0
-  projection:
-    eps_delta: 0.02
-    eps_b: 0.05
-    eps_beta_frac: 0.05
-    j_ratio_min: 0.3
-    j_ratio_max: 3.0
   yaw:
     mode: hold
 vehicle:
@@ -79,6 +46,10 @@ vehicle:
   - 0.1
   thrust_curve:
     kind: linear
+  # SIH_T_TAU 0.05 s (sih_params.c); PX4's rate loop MC_ROLLRATE_P/I/D 0.15/0.2/0.003
+  # (mc_rate_control_params.c) in normalised torque, times ~2 N m per unit over Ixx 0.025
+  actuator_tau_s: 0.05
+  rate_loop_pid: [12.0, 16.0, 0.24]
 safety:
   state_timeout_s: 0.5
   max_tilt_deg: 45

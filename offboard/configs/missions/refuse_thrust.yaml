@@ -5,6 +5,7 @@ name: refuse_thrust
 description: paper gains on a 4 N vehicle; the preflight check refuses it
 duration_s: 60
 controller:
+  kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: torque
   rate_hz: 1000
   k1: 5.0
