@@ -23,6 +23,7 @@ PYMAVLINK_OK = ("offboard.link", "sitl.server")
 # cohesive modules allowed over MAX_LINES (each says why in its docstring)
 MAX_LINES = 520
 LONG_OK = {"offboard.mission.fsm", "offboard.trajectory", "offboard.config.mission",
+           "offboard_lab.campaign.spec",
            "offboard.control.backstepping", "sitl.server", "sitl.autopilot"}
 
 

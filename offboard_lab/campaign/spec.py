@@ -1,5 +1,6 @@
 """Campaign files: the schema, loading (validated like every config, one-line errors) and
-the expansion of a campaign into its runs.
+the expansion of a campaign into its runs. One cohesive file: the campaign schema sits
+next to the expansion it drives.
 
 A campaign names a base mission and plant, the controllers, the parameters to vary and
 the number of seeds (``docs/campaigns.md``). A parameter overrides one or more dotted keys
