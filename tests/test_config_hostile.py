@@ -462,7 +462,7 @@ def test_config_error_quotes_a_bounded_prefix() -> None:
     for _ in range(100_000):  # far deeper than repr() could go
         nested = [nested]
     assert "[[[[" in str(ConfigError("f.yaml", "k", nested, "no"))
-    assert time.monotonic() - t0 < 2.0
+    assert time.monotonic() - t0 < 30.0  # a hang, not a speed: speed is benchmarked
 
 
 def test_config_error_small_values_unchanged() -> None:
@@ -566,7 +566,7 @@ def test_long_number_literals_are_not_converted(tmp_path: Path) -> None:
     for lit in ("1" + ":59" * 300_000, "9" * 900_000, "0x" + "f" * 900_000, "1." + "5" * 900_000):
         msg = refusal(load_mission, write(tmp_path, demo_with("k1: 5.0", f"k1: {lit}")))
         assert "literal of" in msg and "too long to convert" in msg, msg
-    assert time.monotonic() - t0 < 5.0
+    assert time.monotonic() - t0 < 60.0  # a hang, not a speed: speed is benchmarked
 
 
 def test_constructor_errors_are_one_line(tmp_path: Path) -> None:
