@@ -88,12 +88,21 @@ def _children_cpu_s() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+def _cpu_ticks() -> tuple[int, int]:
+    """(idle, total) jiffies of the machine so far (/proc/stat)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return v[3] + v[4], sum(v)
+
+
 def campaign_rate(f: Path, jobs: int, out: Path) -> dict[str, Any]:
     cpu0 = _children_cpu_s()  # the workers' CPU time, counted when the pool has joined them
+    idle0, all0 = _cpu_ticks()
     t0 = time.perf_counter()
     res = run_campaign(f, out, jobs=jobs, report=False, progress=False)
     wall = time.perf_counter() - t0
     cpu = _children_cpu_s() - cpu0
+    idle1, all1 = _cpu_ticks()
     rows = read_results(out / "results.csv")
     n = len(rows)
     part = {k: sum(r[k] or 0.0 for r in rows) for k in
@@ -107,6 +116,10 @@ def campaign_rate(f: Path, jobs: int, out: Path) -> dict[str, Any]:
             "share_other": 1.0 - part["run_wall_s"] / busy,  # pool start, IPC, writes, idle
             "overhead_share": 1.0 - part["sim_wall_s"] / busy,
             "worker_cpu_s_per_run": cpu / n,  # what the runs cost, whatever else runs here
+            # the workers' share of the CPUs they could have had, and the machine's idle
+            # share: both low means other processes took the cores
+            "worker_utilisation": cpu / busy,
+            "machine_idle_share": (idle1 - idle0) / max(1, all1 - all0),
             "new": res["new"]}
 
 
@@ -188,7 +201,8 @@ def main() -> int:
               f"{100 * w['share_preflight']:.1f} %, configs {100 * w['share_config']:.2f} %, "
               f"other {100 * w['share_other']:.1f} % -> overhead "
               f"{100 * w['overhead_share']:.1f} %; worker CPU {w['worker_cpu_s_per_run']:.3f} s "
-              f"per run; outcomes {w['outcomes']}")
+              f"per run, workers busy {100 * w['worker_utilisation']:.0f} % of their cores, "
+              f"machine idle {100 * w['machine_idle_share']:.0f} %; outcomes {w['outcomes']}")
     print(f"speed-up 1 -> 2 workers: {res['speedup_1_to_2']:.2f}x (target >= 1.8x)")
     print(f"one row appended and flushed: {1e6 * res['row_write_s']:.0f} us")
     cpu = w2["worker_cpu_s_per_run"]

@@ -222,7 +222,7 @@ def _ardupilot(p: Mapping[str, float], version: tuple[int, int, int] | None,
         act = AC_FS_GCS.get(fs, "RTL")
         covered = sysid is not None and lo <= sysid <= hi
         if covered:
-            gcs = (f"FS_GCS_ENABLE = {fs}: {FS_GCS_TIMEOUT_TXT.format(gcs_t)} without this "
+            gcs = (f"FS_GCS_ENABLE = {fs}: after FS_GCS_TIMEOUT = {gcs_t:g} s without this "
                    f"companion's HEARTBEAT (sysid {sysid}, {text}): {act}; RTL without a "
                    f"position estimate lands")
         else:
@@ -247,5 +247,3 @@ def _ardupilot(p: Mapping[str, float], version: tuple[int, int, int] | None,
     summary = f"ArduCopter flies the last setpoint for {te:g} s, then {then}"
     return Failsafe(summary, te, tuple(lines), tuple(warnings), tuple(refusals))
 
-
-FS_GCS_TIMEOUT_TXT = "after FS_GCS_TIMEOUT = {:g} s"

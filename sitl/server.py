@@ -621,6 +621,11 @@ class SitlServer:
             if (m.param_index >= 0 and i == m.param_index) or (m.param_index < 0 and name == pid):
                 self._send_param(name, value, is_int, i)
                 return
+        # a name it does not have: PARAM_ERROR MAV_PARAM_ERROR_DOES_NOT_EXIST at once, as both
+        # autopilots do (PX4 MavlinkParametersManager, ArduPilot GCS_MAVLINK::send_param_error)
+        src = m.get_srcSystem(), m.get_srcComponent()
+        self.send(self.mav.param_error_encode(src[0], src[1], pid.encode()[:16],
+                                              m.param_index, 1))
 
     def _on_param_set(self, m: Any) -> None:
         if not self._for_us(m):

@@ -173,6 +173,9 @@ VEHICLE_SCHEMA: Schema = {
                          doc="motor time constant (thrust and torques follow with this lag)"),
     "rate_loop_tau_s": _f(None, 0.0, 1.0, lo_open=True, unit="s", nullable=True,
                           doc="the autopilot's rate loop as P-only: kp = 1 / rate_loop_tau_s"),
+    "drag_max_1_s": _f(1.0, 0.0, 100.0, unit="1/s",
+                       doc="bound on linear drag per mass (rotor drag); gains: auto estimates "
+                           "it within [0, this] (0: no drag estimate)"),
     "rate_loop_pid": Spec("vec3", None, 0.0, 1e5, nullable=True,
                           doc="the autopilot's roll/pitch rate PID in angular-acceleration "
                               "units: [kp 1/s, ki 1/s^2, kd]"),
@@ -325,6 +328,7 @@ class VehicleConfig:
     actuator_tau_s: float | None = None
     rate_loop_tau_s: float | None = None
     rate_loop_pid: tuple[float, float, float] | None = None
+    drag_max_1_s: float = 1.0
     thrust_calibration: str = "none"  # "none" | "hover" (thrust_max_n from the autopilot)
     hover_mass_kg: float | None = None  # None: m_nominal_kg
 
@@ -516,7 +520,8 @@ def _build_vehicle(v: dict[str, Any], file: str) -> tuple[VehicleConfig, ThrustC
         torque_max_nm=v["torque_max_nm"], thrust_curve=curve, thrust_curve_kind=tc["kind"],
         thrust_curve_quad_a=tc["quad_a"], m_nominal_kg=bl.nominal_mass(v, file),
         actuator_tau_s=v["actuator_tau_s"], rate_loop_tau_s=v["rate_loop_tau_s"],
-        rate_loop_pid=v["rate_loop_pid"], thrust_calibration=v["thrust_calibration"],
+        rate_loop_pid=v["rate_loop_pid"], drag_max_1_s=v["drag_max_1_s"],
+        thrust_calibration=v["thrust_calibration"],
         hover_mass_kg=v["hover_mass_kg"],
     )
     return vehicle, curve

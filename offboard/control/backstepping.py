@@ -78,6 +78,8 @@ class ControllerParams:
     tau_ff_s: float = 0.0
     bias_compensation: bool = False
     bias_axis: str = "down"  # "down": shift the reference along NED z; "thrust": along b3_d
+    drag_max_1_s: float = 0.0  # linear-drag estimate bound (per mass, 1/s); 0: no estimate
+    lambda_drag: Vec3 = (0.0, 0.0, 0.0)  # its adaptation rate per NED axis
     yaw_mode: str = "none"  # "none" | "hold" | "track"
     yaw_kp: float = 2.0
     yaw_kd: float = 3.0
@@ -220,11 +222,13 @@ class BacksteppingController:
     truth: PlantTruth | None = None
     est: Estimates = field(init=False)
     yaw_hold_rad: float | None = field(init=False, default=None)
+    drag_hat: Vec3 = field(init=False, default=(0.0, 0.0, 0.0))  # raw drag estimate, 1/s
     _pd: Projection = field(init=False, repr=False)
     _pb: Projection = field(init=False, repr=False)
     _pbeta: tuple[Projection, Projection] = field(init=False, repr=False)
     _bias_m: float = field(init=False, repr=False)
     _bias_thrust: bool = field(init=False, repr=False)
+    _drag_on: bool = field(init=False, repr=False)
     _c: _Consts = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -234,6 +238,7 @@ class BacksteppingController:
         self._pbeta = self.params.proj_beta()
         self._bias_m = self.params.steady_offset_m() if self.params.bias_compensation else 0.0
         self._bias_thrust = self.params.bias_compensation and self.params.bias_axis == "thrust"
+        self._drag_on = self.params.drag_max_1_s > 0.0
         if self._bias_thrust:
             self._bias_m = 0.0
         p = self.params
@@ -255,6 +260,19 @@ class BacksteppingController:
         """Back to the initial estimates."""
         self.est = self.params.initial_estimates()
         self.yaw_hold_rad = None
+        self.drag_hat = (0.0, 0.0, 0.0)
+
+    def drag_value(self) -> Vec3:
+        """The drag estimate in use: the raw one clipped to ``[0, drag_max_1_s]``."""
+        hi = self.params.drag_max_1_s
+        return tuple(min(max(d, 0.0), hi) for d in self.drag_hat)  # type: ignore[return-value]
+
+    def drag_rate(self, state: VehicleState, z20: Vec3) -> Vec3:
+        """``D_hat' = -Lambda_D z20 (.) v``: the law (15) for ``b = -D v``, the velocity its
+        regressor (``docs/design.md``, "Rotor drag")."""
+        lx, ly, lz = self.params.lambda_drag
+        vx, vy, vz = state.vel_ned_m_s
+        return (-lx * z20[0] * vx, -ly * z20[1] * vy, -lz * z20[2] * vz)
 
     def step(
         self, state: VehicleState, ref: Reference, dt_s: float, adapt: bool = True
@@ -262,6 +280,12 @@ class BacksteppingController:
         """One controller tick: command from the current estimates, then Euler update
         (skipped with ``adapt`` False: the estimates frozen, e.g. on the ground)."""
         cmd, est_dot, status = self.evaluate(state, ref, self.est)
+        if adapt and self.params.adaptive and self.params.drag_max_1_s > 0.0:
+            hi = self.params.drag_max_1_s
+            eps = 0.05 * hi  # the raw state stays near its bounds (no wind-up)
+            self.drag_hat = tuple(  # type: ignore[assignment]
+                min(max(d + dt_s * r, -eps), hi + eps)
+                for d, r in zip(self.drag_hat, self.drag_rate(state, status.z20)))
         if adapt and self.params.adaptive:
             e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = self.est
             f0, f1, f2, f3, f4, f5, f6, f7, f8, f9 = est_dot
@@ -288,12 +312,21 @@ class BacksteppingController:
         vdx, vdy, vdz = ref.vel_ned_m_s
         adx, ady, adz = ref.acc_ned_m_s2
         jdx, jdy, jdz = ref.jerk_ned_m_s3
-        if self._bias_thrust:  # ... or along the reference's thrust axis
-            ox, oy, oz = self.params.offset_ned_m(ref.acc_ned_m_s2)
+        d1, b1x, b1y, b1z, d2, b2x, b2y, b2z, be1, be2 = est
+        drag = self._drag_on
+        if drag:  # the drag estimate, a disturbance linear in the velocity
+            cx_, cy_, cz_ = self.drag_value()
+            fx_, fy_, fz_ = -cx_ * vx, -cy_ * vy, -cz_ * vz
+        else:
+            fx_ = fy_ = fz_ = 0.0
+        if self._bias_thrust:  # ... or along the equilibrium thrust axis
+            bb = self._pb
+            ox, oy, oz = self.params.offset_ned_m(
+                (adx - bb.value(b2x) - fx_, ady - bb.value(b2y) - fy_,
+                 adz - bb.value(b2z) - fz_))
             pdx -= ox
             pdy -= oy
             pdz -= oz
-        d1, b1x, b1y, b1z, d2, b2x, b2y, b2z, be1, be2 = est
 
         # (9)-(11): z1, z1' ; (10): z2 = z1' - R delta
         z1x = px - pdx
@@ -335,6 +368,10 @@ class BacksteppingController:
         h1x = b1x if blo <= b1x <= bhi else pb.value(b1x)
         h1y = b1y if blo <= b1y <= bhi else pb.value(b1y)
         h1z = b1z if blo <= b1z <= bhi else pb.value(b1z)
+        if drag:
+            h1x += fx_
+            h1y += fy_
+            h1z += fz_
 
         # a and n = R^T a (note 2)
         ax = h1x - adx + k2 * s2x + s0x
@@ -363,6 +400,10 @@ class BacksteppingController:
         h2x = b2x if blo <= b2x <= bhi else pb.value(b2x)
         h2y = b2y if blo <= b2y <= bhi else pb.value(b2y)
         h2z = b2z if blo <= b2z <= bhi else pb.value(b2z)
+        if drag:
+            h2x += fx_
+            h2y += fy_
+            h2z += fz_
         tr2 = hd2 * thrust
         # R S(delta) w = delta (-w2 col1 + w1 col2)
         rsx = dl * (-w2 * r00 + w1 * r01)
@@ -383,6 +424,10 @@ class BacksteppingController:
         uy += k2 * q2y * zh2y + q0y * (1.0 + zeta * k2 * q2y) * zh0y
         uz = (b1z_dot if blo <= b1z <= bhi else pb.deriv(b1z) * b1z_dot) - jdz
         uz += k2 * q2z * zh2z + q0z * (1.0 + zeta * k2 * q2z) * zh0z
+        if drag:  # d/dt (-D v) ~ -D a_d
+            ux -= cx_ * adx
+            uy -= cy_ * ady
+            uz -= cz_ * adz
         phi1 = -(w2 * n3 - w3 * n2) + r00 * ux + r10 * uy + r20 * uz
         phi2 = -(w3 * n1 - w1 * n3) + r01 * ux + r11 * uy + r21 * uz
         rz1 = r00 * z20x + r10 * z20y + r20 * z20z  # (R^T z20)_1

@@ -69,6 +69,12 @@ def plan_peak_acc(traj: Any, t0_s: float, t1_s: float, g: float, n: int = 2000) 
     return acc
 
 
+def plan_speed(traj: Any, t0_s: float, t1_s: float, n: int = 2000) -> float:
+    """The reference's largest speed over ``[t0_s, t1_s]``."""
+    return max(math.hypot(*traj.update(t0_s + (t1_s - t0_s) * i / (n - 1)).vel_ned_m_s)
+               for i in range(n))
+
+
 def predictor_horizon(compensation: str, fixed_s: float, link_latency_s: float) -> float:
     """The latency predictor's horizon the loop will run with (0: none)."""
     if compensation == "fixed":
@@ -91,7 +97,8 @@ def design_for(params: ControllerParams, vehicle: Any, *, link_latency_s: float,
         j_nominal_kg_m2=vehicle.j_nominal_kg_m2,
         acc_peak_ned_m_s2=plan_peak_acc(traj, 0.0, duration_s, params.g_m_s2),
         max_rate_rad_s=max_rate_rad_s, mass_tau_s=adaptation.get("mass_tau_s"),
-        disturbance_tau_s=adaptation.get("disturbance_tau_s"))
+        disturbance_tau_s=adaptation.get("disturbance_tau_s"),
+        drag_max_1_s=vehicle.drag_max_1_s, speed_m_s=plan_speed(traj, 0.0, duration_s))
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ The rule (``docs/design.md`` derives it):
 3. **Adaptation in scale-free terms.** About hover the mass estimate converges with time
    constant ``tau_m = (1 + k2 zeta s) / (gamma1 g^2 zeta m^2)`` and the disturbance
    estimate with ``tau_b = (1 + k2 zeta s) / (zeta lambda1)``; gamma1 and lambda1 follow
-   from ``adaptation.mass_tau_s`` (default ``max(2 s, 10 / w_pos)``) and
+   from ``adaptation.mass_tau_s`` (default ``max(1.5 s, 4 / w_pos)``) and
    ``adaptation.disturbance_tau_s`` (default ``max(60 s, 30 tau_m)``), so one template
    serves a 30 g and a 3 kg vehicle. gamma2 and lambda2 keep the paper's ratios; the
    inertia rates scale as ``1 / (delta J^2)`` from the paper's.
@@ -33,6 +33,12 @@ The rule (``docs/design.md`` derives it):
 5. **Rate output.** ``tau_ff`` is the candidate (0, the rate loop's time constant, plus the
    actuator lag) with the largest delay margin; the clip is a guard at 0.6 x
    ``safety.max_rate_rad_s``, not a tuning element.
+
+6. **Rotor drag.** A linear-drag estimate ``b = -D v`` (the law (15) with the velocity as
+   regressor, ``D_hat' = -Lambda_D z20 v``, ``D_hat`` in ``[0, vehicle.drag_max_1_s]``,
+   horizontal axes) converges in ``tau_m`` at the plan's speed: ``lambda_D = (1 + k2 zeta s)
+   / (zeta tau_m v^2)``. Drag turns with the velocity, so the constant-``b`` estimate
+   cannot follow it, and the soft position loop a large ``delta`` needs leaves it as error.
 
 Pure: no clock, no I/O.
 """
@@ -121,7 +127,8 @@ def _position_gains(w_pos: float, tau: float, s: float, zeta: float) -> tuple[fl
 def gains_for_delta(base: ControllerParams, delta: float, inner: InnerLoop, m_nom_kg: float,
                     bbar_m_s2: float, j_nom: Vec3, max_rate_rad_s: float,
                     mass_tau_s: float | None, disturbance_tau_s: float | None,
-                    g: float) -> tuple[ControllerParams, float, float, float, float]:
+                    g: float, drag_max_1_s: float = 0.0, speed_m_s: float = 0.0
+                    ) -> tuple[ControllerParams, float, float, float, float]:
     """The whole parameter set for one ``delta``: ``(params, w_att, w_pos, tau_m, tau_b)``."""
     zeta = ZETA
     w_att = g / delta
@@ -129,20 +136,23 @@ def gains_for_delta(base: ControllerParams, delta: float, inner: InnerLoop, m_no
     s = max(1.5, delta / (0.4 * zeta))
     k1, k2 = _position_gains(w_pos, delta / g, s, zeta)
     k3 = w_att / s
-    tau_m = mass_tau_s if mass_tau_s is not None else max(2.0, 10.0 / w_pos)
+    tau_m = mass_tau_s if mass_tau_s is not None else max(1.5, 4.0 / w_pos)
     tau_b = disturbance_tau_s if disturbance_tau_s is not None else max(60.0, 30.0 * tau_m)
     c = 1.0 + k2 * zeta * s
     gamma1 = c / (tau_m * g * g * zeta * m_nom_kg * m_nom_kg)
     lam1 = c / (zeta * tau_b)
     gb = tuple(0.01 * DELTA_PAPER * J_PAPER**2 / (delta * j * j) for j in (j_nom[1], j_nom[0]))
     pseudo = delta / zeta
+    # rule 6: the drag estimate converges in tau_m at the plan's speed (horizontal only: a
+    # vertical one would trade against the mass estimate)
+    lam_d = c / (zeta * tau_m * max(speed_m_s, 0.1) ** 2) if drag_max_1_s > 0.0 else 0.0
     p = replace(
         base, k1=k1, k2=k2, k3=k3, zeta=zeta, sigma_max=s, delta=delta,
         gamma1=gamma1, gamma2=gamma1 * 0.0125, lambda1=(lam1,) * 3, lambda2=(lam1,) * 3,
         gamma_beta=(gb[0], gb[1]), bbar_m_s2=bbar_m_s2 + pseudo,
         b_hat0_m_s2=(0.0, 0.0, -pseudo), bias_compensation=True, bias_axis="thrust",
         rate_clip_rad_s=0.6 * max_rate_rad_s if base.output == "rate" else None,
-        tau_ff_s=0.0,
+        tau_ff_s=0.0, drag_max_1_s=drag_max_1_s, lambda_drag=(lam_d, lam_d, 0.0),
     )
     return p, w_att, w_pos, tau_m, tau_b
 
@@ -151,7 +161,7 @@ def loop_models(p: ControllerParams, inner: InnerLoop, m_range_kg: tuple[float, 
                 j_nom: Vec3, acc_peak_ned_m_s2: Vec3, g: float) -> list[LoopModel]:
     """The corners the check linearises: mass at both bounds, hover and the plan's peak
     acceleration; in torque output the true inertia at both ratio bounds too."""
-    kp, ki, kd = inner.rate_pid
+    kp, ki, kd = inner.rate_pid if p.output == "rate" else (200.0, 0.0, 0.0)
     js: list[Vec3] = [j_nom]
     if p.output == "torque":
         lo, hi = p.j_ratio_min, p.j_ratio_max
@@ -197,7 +207,8 @@ def worst_margin(p: ControllerParams, models: list[LoopModel], cap_s: float) -> 
 def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_kg: float,
            m_nominal_kg: float, bbar_m_s2: float, j_nominal_kg_m2: Vec3,
            acc_peak_ned_m_s2: Vec3, max_rate_rad_s: float, mass_tau_s: float | None = None,
-           disturbance_tau_s: float | None = None) -> Design:
+           disturbance_tau_s: float | None = None, drag_max_1_s: float = 0.0,
+           speed_m_s: float = 0.0) -> Design:
     """Search ``delta`` upwards from the sampling limit; the first candidate whose worst
     corner keeps the required delay margin wins (rule 1-5 of the module docstring)."""
     g = base.g_m_s2
@@ -208,7 +219,7 @@ def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_k
     while delta <= DELTA_MAX:
         p, w_att, w_pos, tau_m, tau_b = gains_for_delta(
             base, delta, inner, m_nominal_kg, bbar_m_s2, j_nominal_kg_m2, max_rate_rad_s,
-            mass_tau_s, disturbance_tau_s, g)
+            mass_tau_s, disturbance_tau_s, g, drag_max_1_s, speed_m_s)
         models = loop_models(p, inner, (m_min_kg, m_max_kg), j_nominal_kg_m2,
                              acc_peak_ned_m_s2, g)
         if out == "rate":

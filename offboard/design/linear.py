@@ -215,6 +215,8 @@ def tick_map(p: ControllerParams, m: LoopModel, r0: np.ndarray) -> Any:
         gyro = np.cross(w, jt * w)
         integ = s[:, i_int:i_int + 3] if lay.n_int else 0.0
         out = np.empty_like(s)
+        if lay.n_int and not rate_out:  # no rate loop in torque output: integrators idle
+            out[:, i_int:i_int + 3] = 0.0
         if lay.n_act:
             act = s[:, i_act:i_act + 4]
             thrust, tau = act[:, 0], act[:, 1:4]

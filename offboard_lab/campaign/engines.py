@@ -1,7 +1,8 @@
 """Where a campaign's runs are flown, where their rows go, and the progress line.
 
 * :func:`run_local`: local processes, a :class:`concurrent.futures.ProcessPoolExecutor` of
-  ``jobs`` workers fed chunks of runs (a few chunks in flight, so Ctrl-C stops quickly);
+  ``jobs`` workers fed chunks of up to 8 runs, shrinking towards the end (a few chunks in
+  flight, so Ctrl-C stops quickly);
   the workers ignore SIGINT and are stopped by their PIDs when the campaign is interrupted.
 * :func:`run_ray`: a Ray cluster (``address`` "auto" or HOST:PORT) or a local Ray instance;
   runs go in batches of ``max(1, n / (4 cpus))`` so that scheduling does not dominate.
@@ -210,10 +211,15 @@ def chunks(runs: Sequence[Run], size: int) -> Iterator[list[Run]]:
         yield list(runs[i:i + size])
 
 
-def local_chunk_size(n: int, jobs: int) -> int:
-    """Runs per task: a few tasks per worker and each a few runs, so that rows arrive (and
-    are saved) often and the per-task cost is spread."""
-    return max(1, min(8, n // (8 * jobs)))
+def guided_chunks(runs: Sequence[Run], jobs: int, cap: int = 8) -> Iterator[list[Run]]:
+    """Tasks of up to ``cap`` runs, shrinking to one run towards the end (a quarter of what
+    is left per worker): rows arrive (and are saved) often, the per-task cost is spread,
+    and no worker is left with a long last chunk while the others idle."""
+    i = 0
+    while i < len(runs):
+        size = max(1, min(cap, (len(runs) - i) // (4 * jobs)))
+        yield list(runs[i:i + size])
+        i += size
 
 
 _WORKER: dict[str, Any] = {}
@@ -241,8 +247,7 @@ def default_jobs(link: bool = False) -> int:
 def run_local(c: Campaign, runs: Sequence[Run], sink: Sink, *, jobs: int, link: bool = False,
               chunk: int | None = None) -> None:
     """Fly ``runs`` on ``jobs`` local worker processes; ``sink`` gets each chunk's rows."""
-    size = chunk or local_chunk_size(len(runs), jobs)
-    todo = chunks(runs, size)
+    todo = chunks(runs, chunk) if chunk else guided_chunks(runs, jobs)
     ex = cf.ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
                                 initargs=(c, link))
     pending: set[cf.Future[list[dict[str, Any]]]] = set()

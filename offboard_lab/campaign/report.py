@@ -2,9 +2,9 @@
 
 Per controller: the success rate (outcome ``completed``: flown as planned, by the one
 verdict of :mod:`offboard.summary`) and the percentiles p50 / p90 / p99 of the steady mean
-error over the runs that have one; the error distribution per controller; the success
-rate against each varied parameter; and the worst runs' trajectories, re-flown (every run
-is deterministic) rather than stored for all runs.
+error over the runs that ran their plan to the end; the error distribution per controller;
+the success rate against each varied parameter; and the worst runs' trajectories, re-flown
+(every run is deterministic) rather than stored for all runs.
 """
 
 from __future__ import annotations
@@ -22,6 +22,11 @@ from offboard_lab.campaign.runner import fly, is_number
 from offboard_lab.campaign.spec import Campaign, Run
 
 ERR = "ss_mean_err_m"
+RAN = ("completed", "not_flown")  # ran the plan to its end: their errors are comparable
+
+
+def _ran(r: dict[str, Any]) -> bool:
+    return r.get("outcome") in RAN and is_number(r.get(ERR))
 _RANK = {"diverged": 0, "failed": 1, "not_flown": 2, "completed": 3}
 
 
@@ -43,18 +48,18 @@ def by_controller(rows: list[dict[str, Any]], controllers: Sequence[str],
         n = len(rs)
         count = {o: sum(r.get("outcome") == o for r in rs) for o in
                  ("completed", "not_flown", "diverged", "failed", "invalid", "error")}
-        p50, p90, p99 = percentiles([r.get(ERR) for r in rs])
+        p50, p90, p99 = percentiles([r[ERR] for r in rs if _ran(r)])
         over = sum(r.get("thrust_within_rigorous_bound") is False and
                    is_number(r.get("max_thrust_n")) for r in rs)
+        m_err = [abs(r["m_hat_rel_err"]) for r in rs if _ran(r) and is_number(
+            r.get("m_hat_rel_err"))]
         out.append({"controller": k if vehicle is None else f"{vehicle} / {k}", "runs": n,
                     **count,
                     "success": count["completed"] / n if n else None,
                     "err_p50": p50, "err_p90": p90, "err_p99": p99,
                     "refused_preflight": sum(r.get("preflight") == "refuse" for r in rs),
                     "thrust_over_rigorous": over,
-                    "m_hat_abs_rel_err_p50": percentiles(
-                        [abs(r["m_hat_rel_err"]) for r in rs if is_number(r.get("m_hat_rel_err"))],
-                        (50,))[0]})
+                    "m_hat_abs_rel_err_p50": percentiles(m_err, (50,))[0]})
     return out
 
 
@@ -67,11 +72,14 @@ def _pct(x: Any) -> str:
 
 
 def worst_runs(rows: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
-    """The ``n`` worst flown runs: diverged first, then failed, not flown, completed; within
-    each, the largest steady mean error first."""
+    """The ``n`` worst flown runs: diverged first (the earliest first), then failed, not
+    flown, completed (the largest steady mean error first)."""
     flown = [r for r in rows if r.get("outcome") in _RANK]
 
     def key(r: dict[str, Any]) -> tuple[int, float]:
+        if r["outcome"] == "diverged":
+            t: Any = r.get("flown_s")
+            return 0, float(t) if is_number(t) else 0.0
         e: Any = r.get(ERR)
         return _RANK[str(r["outcome"])], -(float(e) if is_number(e) else math.inf)
 
@@ -148,8 +156,7 @@ def error_plot(rows: list[dict[str, Any]], controllers: Sequence[str], path: Pat
     """The distribution (empirical CDF) of the steady mean error per controller."""
     fig, ax = plots.plt.subplots(figsize=(8, 4))
     for k in controllers:
-        e = sorted(r[ERR] for r in rows if r.get("controller") == k and is_number(r.get(ERR))
-                   and r[ERR] > 0)
+        e = sorted(r[ERR] for r in rows if r.get("controller") == k and _ran(r) and r[ERR] > 0)
         if e:
             ax.step(e, [100 * (i + 1) / len(e) for i in range(len(e))], where="post",
                     label=f"{k} ({len(e)} runs)")
@@ -159,7 +166,7 @@ def error_plot(rows: list[dict[str, Any]], controllers: Sequence[str], path: Pat
     ax.set_ylabel("runs at or below (%)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("Error distribution per controller")
+    ax.set_title("Error distribution per controller (runs that ran their plan to the end)")
     return plots._save(fig, path)
 
 
@@ -208,7 +215,8 @@ def write_report(c: Campaign, out: Path, rows: list[dict[str, Any]], runs: dict[
         "",
         "## Per controller", "",
         "Success: flown as planned (`completed`, the verdict of `offboard.summary`). Errors: "
-        "the steady mean error (last 10 s of tracking) over the runs that have one.", "",
+        "the steady mean error (last 10 s of tracking) over the runs that ran their plan to "
+        "the end (completed or not flown; a diverged run is counted, not averaged).", "",
         "| controller | runs | success | not flown | diverged | failed/invalid/error | "
         "err p50 (m) | err p90 (m) | err p99 (m) | preflight refused | T over rigorous | "
         "abs m_hat err p50 |",
@@ -258,7 +266,7 @@ def _grid_tables(rows: list[dict[str, Any]], c: Campaign) -> list[str]:
             for k in c.controllers:
                 rs = [r for r in rows if r.get("controller") == k and r.get(p.name) == text]
                 ok = sum(r.get("outcome") == "completed" for r in rs)
-                e = percentiles([r.get(ERR) for r in rs], (50,))[0]
+                e = percentiles([r[ERR] for r in rs if _ran(r)], (50,))[0]
                 cells.append(f"{ok}/{len(rs)}, err p50 {_f(e)}" if rs else "-")
             out.append(f"| {text} | " + " | ".join(cells) + " |")
     return out

@@ -21,7 +21,7 @@ from typing import Any
 from offboard.config import ConfigError, Mission
 from offboard.preflight import check
 from offboard.summary import TRACK, score_against_truth
-from offboard_lab.campaign.spec import Campaign, Run, build_configs, input_text, run_docs
+from offboard_lab.campaign.spec import Campaign, Run, build_configs, run_docs
 from sitl.plantconfig import PlantConfig
 
 OUTCOMES = ("completed", "not_flown", "diverged", "failed", "invalid", "error")
@@ -55,6 +55,13 @@ def columns(c: Campaign) -> list[str]:
             *TIMING_COLUMNS]
 
 
+def input_text(value: Any) -> Any:
+    """A recorded input as a CSV cell: numbers and words as they are, lists as JSON."""
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value, separators=(",", ":"))
+    return value
+
+
 def outcome_of(exit_reason: str) -> str:
     """The outcome word of a summary's ``exit_reason``."""
     if exit_reason.startswith("completed"):
@@ -84,11 +91,13 @@ def preflight(mission: Mission, plant: PlantConfig) -> tuple[str, str]:
 
 
 def offline_score(cols: dict[str, list[float]]) -> dict[str, Any]:
-    """:func:`offboard.summary.score_against_truth` of an offline record: the plant's true
-    mass is the record's ``m_true_kg`` column, and every offline row is tracking."""
-    n = len(cols["t_s"])
-    return score_against_truth({**cols, "phase": [TRACK] * n},
-                               {"t_s": cols["t_s"], "mass_kg": cols["m_true_kg"]})
+    """:func:`offboard.summary.score_against_truth` of an offline record: every offline row
+    is tracking, and the plant's true mass is the record's ``m_true_kg`` column, given at
+    its first row and where it changes (the same truth: it is piecewise constant)."""
+    t, m = cols["t_s"], cols["m_true_kg"]
+    keep = [i for i in range(len(m)) if i == 0 or m[i] != m[i - 1]]
+    return score_against_truth({**cols, "phase": [TRACK] * len(t)},
+                               {"t_s": [t[i] for i in keep], "mass_kg": [m[i] for i in keep]})
 
 
 def fly(c: Campaign, run: Run, *, link: bool = False
@@ -120,9 +129,10 @@ def fly(c: Campaign, run: Run, *, link: bool = False
             from sitl.offline import simulate
 
             rec = simulate(mission, plant)
+            row["sim_wall_s"] = time.perf_counter() - t2
             s, cols = rec.summary, rec.columns
             sc = offline_score(cols)
-        row["sim_wall_s"] = time.perf_counter() - t2
+        row.setdefault("sim_wall_s", time.perf_counter() - t2)
     except Exception as exc:  # one bad run is a row, not the end of the campaign
         row.update(outcome="error", reason=f"{type(exc).__name__}: {exc}")
         return _finish(row, t0), None

@@ -371,12 +371,8 @@ def _base(c: Campaign, v_: Vehicle, key: str, file: str, where: str, kind: str) 
         if v is None or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                 for x in nums):
             raise ConfigError(file, where, key, f"scale needs a numeric base value; the base "
-                                                f"{root} of {v_name(c, v_)} has {v!r} there")
+                                                f"{root} of {v_.name} has {v!r} there")
     return list(v) if isinstance(v, tuple) else v
-
-
-def v_name(c: Campaign, v: Vehicle) -> str:
-    return f"vehicle {v.name}" if len(c.vehicles) > 1 else "the campaign"
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -519,9 +515,3 @@ def expand(c: Campaign) -> list[Run]:
                                     tuple(sets + controller_overrides(kind)), v.name))
     return runs
 
-
-def input_text(value: Any) -> Any:
-    """A recorded input as a CSV cell: numbers and words as they are, lists as JSON."""
-    if isinstance(value, (list, tuple, dict)):
-        return json.dumps(value, separators=(",", ":"))
-    return value
