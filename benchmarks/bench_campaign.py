@@ -115,6 +115,10 @@ def campaign_rate(f: Path, jobs: int, out: Path) -> dict[str, Any]:
             "share_config": part["config_wall_s"] / busy,
             "share_other": 1.0 - part["run_wall_s"] / busy,  # pool start, IPC, writes, idle
             "overhead_share": 1.0 - part["sim_wall_s"] / busy,
+            # inside the runs (configs, pre-flight, score, row) and outside them (pool start,
+            # IPC, the parent writing rows, the last runs' tail)
+            "per_run_overhead_share": 1.0 - part["sim_wall_s"] / part["run_wall_s"],
+            "outside_runs_s": busy - part["run_wall_s"],
             "worker_cpu_s_per_run": cpu / n,  # what the runs cost, whatever else runs here
             # the workers' share of the CPUs they could have had, and the machine's idle
             # share: both low means other processes took the cores
@@ -200,7 +204,9 @@ def main() -> int:
               f"simulate {100 * w['share_simulate']:.1f} %, pre-flight "
               f"{100 * w['share_preflight']:.1f} %, configs {100 * w['share_config']:.2f} %, "
               f"other {100 * w['share_other']:.1f} % -> overhead "
-              f"{100 * w['overhead_share']:.1f} %; worker CPU {w['worker_cpu_s_per_run']:.3f} s "
+              f"{100 * w['overhead_share']:.1f} % (inside the runs "
+              f"{100 * w['per_run_overhead_share']:.1f} %, outside {w['outside_runs_s']:.2f} "
+              f"worker-s); worker CPU {w['worker_cpu_s_per_run']:.3f} s "
               f"per run, workers busy {100 * w['worker_utilisation']:.0f} % of their cores, "
               f"machine idle {100 * w['machine_idle_share']:.0f} %; outcomes {w['outcomes']}")
     print(f"speed-up 1 -> 2 workers: {res['speedup_1_to_2']:.2f}x (target >= 1.8x)")

@@ -2,7 +2,7 @@
 
 The full console script: the vehicle commands of :mod:`offboard.cli` (run, check, init)
 plus demo (the main job), plot, sitl (the bundled autopilot), simulate and repro
-(offline), netem (fault injection).
+(offline), netem (fault injection), campaign (Monte Carlo campaigns).
 """
 
 from __future__ import annotations

@@ -134,7 +134,7 @@ def arducopter(tmp_path: Path) -> Any:
         Path(exe).resolve().parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm")
     proc = subprocess.Popen([exe, "--model", "quad", "-I0", "--home",
                              "-35.363261,149.165230,584,0", "--defaults", defaults,
-                             "--serial0", "tcp:0", "--serial1", "tcp:0"], cwd=tmp_path,
+                             "--serial0", "tcp:0", "--serial1", "tcp:2"], cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL)
     time.sleep(45.0)  # its EKF needs about 40 s before LOCAL_POSITION_NED exists

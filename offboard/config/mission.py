@@ -224,6 +224,12 @@ TAKEOFF_SCHEMA: Schema = {
     "duration_s": _f(6.0, 0.0, 600.0, lo_open=True, unit="s",
                      doc="C4 transition from the start point to the trajectory's state at t=0"),
     "hold_s": _f(1.0, 0.0, 60.0, unit="s", doc="hold at the start point after arming"),
+    "vertical_s": _f(0.0, 0.0, 600.0, unit="s",
+                     doc="first a vertical C4 climb of this long to vertical_m above the start "
+                         "(0: none): no sideways demand until the vehicle is well off the "
+                         "ground (ArduCopter holds its attitude target while it thinks it is "
+                         "landed, then releases it at once)"),
+    "vertical_m": _f(0.5, 0.0, 100.0, lo_open=True, unit="m"),
 }
 
 LANDING_SCHEMA: Schema = {
@@ -339,6 +345,8 @@ class TakeoffConfig:
 
     duration_s: float = 6.0
     hold_s: float = 1.0
+    vertical_s: float = 0.0
+    vertical_m: float = 0.5
 
 
 @dataclass(frozen=True)

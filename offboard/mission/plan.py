@@ -124,10 +124,17 @@ def build_reference_plan(mission: Mission, start_pos_ned_m: Vec3, t0_s: float = 
     end = _rest(end_p, r1.yaw_rad)
     hold = mission.takeoff.hold_s if hold_s is None else hold_s
     up, down = mission.takeoff.duration_s, mission.landing.duration_s
+    vs = mission.takeoff.vertical_s
     segs: list[tuple[float, Trajectory]] = []
     if hold > 0.0:
         segs.append((0.0, Hover(start.pos_ned_m, yaw0)))
-    segs.append((hold, Transition(start, r0._replace(t_s=0.0), 0.0, up)))
+    first = start
+    if vs > 0.0:  # straight up first, then across
+        sx, sy, _ = start.pos_ned_m
+        first = _rest((sx, sy, gz - mission.takeoff.vertical_m), yaw0)
+        segs.append((hold, Transition(start, first, 0.0, vs)))
+    segs.append((hold + vs, Transition(first, r0._replace(t_s=0.0), 0.0, up)))
+    up += vs
     segs.append((hold + up, traj))
     segs.append((hold + up + mission.duration_s, Transition(r1, end, 0.0, down)))
     seq = Sequence(segs)

@@ -10,6 +10,7 @@ duration_s: 30
 autopilot: ardupilot
 link:
   url: tcp:127.0.0.1:5760
+  latency_s: 0.01
   target_sysid: 1
   target_compid: 1
   compid: 191
@@ -18,6 +19,8 @@ prime_s: 1.5
 takeoff:
   hold_s: 1.0
   duration_s: 6.0
+  vertical_s: 4.0          # straight up 0.5 m first: ArduCopter holds its attitude target
+  vertical_m: 0.5          # while it thinks it is landed, then releases it at once (flip)
 landing:
   duration_s: 6.0
   descend_to_m: 0.3
@@ -26,44 +29,9 @@ controller:
   kind: backstepping   # or nonadaptive, se3, cascade (docs/baselines.md)
   output: rate
   rate_hz: 100
-  k1: 5.0
-  k2: 2.0
-  k3: 4.0
-  zeta: 0.5
-  sigma_max: 1.0
-  delta: 0.3
-  g_m_s2: 9.8
-  bias_compensation: true
+  gains: auto          # designed from the vehicle section (docs/design.md)
   rate_output:
-    clip_rad_s: 2.0
-    tau_ff_s: 0.04
     latency_compensation: auto
-  adaptation:
-    gamma1: 0.0035555555555555557
-    gamma2: 0.01
-    lambda1:
-    - 0.01
-    - 0.01
-    - 0.01
-    lambda2:
-    - 0.01
-    - 0.01
-    - 0.01
-    gamma_beta:
-    - 0.01
-    - 0.01
-  initial:
-    m_hat_kg: 3.0
-    b_hat_m_s2:
-    - 0.0
-    - 0.0
-    - 0.0
-  projection:
-    eps_delta: 0.01
-    eps_b: 0.05
-    eps_beta_frac: 0.05
-    j_ratio_min: 0.3
-    j_ratio_max: 3.0
   yaw:
     mode: hold
 vehicle:
@@ -81,6 +49,11 @@ vehicle:
   - 0.5
   thrust_curve:
     kind: linear
+  # ArduCopter's GUIDED_NOGPS body rates go into an attitude target (AC_AttitudeControl::
+  # input_rate_bf_roll_pitch_yaw) tracked by its angle P (ATC_ANG_RLL_P 4.5): the rate
+  # response is about first order with 1 / 4.5 s; the SITL motors' lag ~ 0.05 s
+  rate_loop_tau_s: 0.22
+  actuator_tau_s: 0.05
 safety:
   state_timeout_s: 0.5
   max_tilt_deg: 45
