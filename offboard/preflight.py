@@ -350,7 +350,9 @@ def _stability_verdict(mission: Mission, reasons: list[str], warnings: list[str]
 
     d = getattr(mission, "design", None)
     design = d.summary() if d is not None else None
-    if d is not None and d.params is None:
+    own_law = getattr(mission, "controller_kind", "backstepping") in ("backstepping",
+                                                                       "nonadaptive")
+    if d is not None and d.params is None and own_law:
         reasons.append(f"gains: auto found no stable design: {d.why}")
         return None, design
     st = stability(mission)

@@ -289,3 +289,25 @@ def test_a_tiny_campaign_through_the_mavlink_sitl(tmp_path: Path) -> None:
     assert json.loads((out / "campaign.json").read_text())["mode"] == "link"
     with open(out / "results.csv") as fh:
         assert next(csv.reader(fh))[0] == "run_id"
+
+
+def test_a_refused_run_is_not_flown(tmp_path: Path) -> None:
+    """A run the pre-flight check refuses is recorded as refused and not flown, as
+    `offboard run` would not fly it (it used to be flown offline and counted)."""
+    f = write(tmp_path, """\
+name: refused
+mission: missions/paper_cargo.yaml
+plant: plants/paper_cargo.yaml
+controllers: [backstepping]
+seeds: 1
+overrides:
+  mission.duration_s: 6
+  mission.controller.rate_hz: 250
+  mission.controller.delta: 0.01
+""")
+    res = run_campaign(f, tmp_path / "out", report=False, progress=False)
+    assert res["new"] == 1
+    rows = read_results(tmp_path / "out" / "results.csv")
+    r = rows[0]
+    assert r["preflight"] == "refuse" and r["outcome"] == "refused"
+    assert "sampling limit" in r["reason"] and not r.get("flown_s")

@@ -123,6 +123,9 @@ def fly(c: Campaign, run: Run, *, link: bool = False
         row["preflight"], row["preflight_reason"] = preflight(mission, plant)
         t2 = time.perf_counter()
         row["preflight_wall_s"] = t2 - t1
+        if row["preflight"] == "refuse":  # as `offboard run` does: not flown
+            row.update(outcome="refused", reason=row["preflight_reason"])
+            return _finish(row, t0), None
         if link:
             s, sc, cols = _fly_link(c, run, mission, plant)
         else:
