@@ -10,8 +10,9 @@ flights are three processes over loopback, in real time (lockstep plus loss only
 The mission is ``configs/missions/demo.yaml`` with ``duration_s`` shortened to
 ``TRACK_S`` (written to a temporary YAML, as ``dataclasses.replace(mission, duration_s=...)``
 would, since the app is a child process); the plant is ``configs/plants/demo.yaml`` with
-its cargo steps moved to 13 s and 17 s of sim time, so both happen while tracking and the
-steady-error window (the last 10 s of tracking) comes after them.
+its cargo steps moved to 7 s and 11 s after lift-off (timed from lift-off: how long the app
+spends before take-off varies, e.g. parameter reads under loss), so both happen while
+tracking and the steady-error window (the last 10 s of tracking) comes after them.
 
 Flights run two at a time (each is about a third of a core), in fixed pairs so the
 clean reference flies next to the 10 % loss flight it is compared with; a test asks for
@@ -52,7 +53,7 @@ DEMO_MISSION = ROOT / "configs" / "missions" / "demo.yaml"
 DEMO_PLANT = ROOT / "configs" / "plants" / "demo.yaml"
 
 TRACK_S = 20.0  # tracking time of the shortened demo mission
-MASS_STEPS = ((13.0, 0.25), (17.0, 0.30))  # (sim time s, kg)
+MASS_STEPS = ((7.0, 0.25), (11.0, 0.30))  # (s after lift-off, kg)
 CUT_AT_S = 19.0  # relay time; tracking runs from about 12 s to 32 s of relay time
 APP_TIMEOUT_S = 150.0
 CHILD_DURATION_S = 200.0  # --duration of the SITL (sim s) and of the relay (s)
@@ -406,7 +407,7 @@ def write_configs(base: Path) -> tuple[Path, Path]:
     mission_file.write_text(yaml.safe_dump(mission, sort_keys=False))
     assert load_mission(mission_file).duration_s == TRACK_S
     plant = yaml.safe_load(DEMO_PLANT.read_text())
-    plant["events"] = [{"t_s": t, "mass_kg": m} for t, m in MASS_STEPS]
+    plant["events"] = [{"after_takeoff_s": t, "mass_kg": m} for t, m in MASS_STEPS]
     plant_file = base / "plant.yaml"
     plant_file.write_text(yaml.safe_dump(plant, sort_keys=False))
     return mission_file, plant_file
