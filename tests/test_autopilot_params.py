@@ -588,7 +588,8 @@ def test_real_arducopter_parameters(tmp_path: Path) -> None:
 def test_run_flies_with_the_hover_calibrated_thrust(tmp_path: Path) -> None:
     """``offboard run`` against the bundled SITL (lockstep, second process): the thrust is
     normalized with the hover-derived 8 N, and summary.json carries the facts."""
-    from offboard_lab.demo import start_sitl
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_verdicts_live import _run_cli
 
     plant = _plant(tmp_path, "px4", MPC_THR_HOVER=0.245)
     d = yaml.safe_load((MISSIONS / "demo.yaml").read_text())
@@ -596,20 +597,8 @@ def test_run_flies_with_the_hover_calibrated_thrust(tmp_path: Path) -> None:
     d["vehicle"].update(thrust_max_n=None, thrust_calibration="hover", hover_mass_kg=0.2)
     mission = tmp_path / "m.yaml"
     mission.write_text(yaml.safe_dump(d))
-    app, sitl = free_udp_port(), free_udp_port()
-    child = start_sitl(str(plant), app, sitl, lockstep=True, truth=tmp_path / "truth.csv",
-                       autopilot="px4", duration_s=300.0)
-    try:
-        p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "run", str(mission),
-                            "--connect", f"udpin:127.0.0.1:{app}", "--lockstep", "--out",
-                            str(tmp_path / "out"), "--quiet"], capture_output=True, text=True,
-                           timeout=300)
-    finally:
-        stop_child(child)
-    import json
-
-    s = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert p.returncode == 0, (s["exit_reason"], p.stderr[-2000:])
+    code, s, stderr = _run_cli(tmp_path, mission, plant)
+    assert code == 0, (s["exit_reason"], stderr[-2000:])
     ap = s["autopilot_params"]
     assert ap["calibrated"] and ap["thrust_max_n"] == pytest.approx(8.0)
     assert ap["failsafe"].startswith("PX4 flies the last setpoint for 1 s")
