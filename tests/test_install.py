@@ -7,7 +7,7 @@
   ``python -m offboard check`` works, and importing every vehicle module loads nothing
   of ``sitl``, ``offboard_lab`` or matplotlib.
 
-Slow (two venvs; pip reuses its cache for the dependencies).
+Slow (one venv, companion first, then ``[sim]`` added; pip reuses its cache).
 """
 
 from __future__ import annotations
@@ -48,26 +48,32 @@ def _venv(path: Path) -> Path:
     return path / "bin" / "python"
 
 
-def test_full_install_works_from_anywhere(wheel: Path, tmp_path: Path) -> None:
-    py = _venv(tmp_path / "venv")
-    _run([str(py), "-m", "pip", "install", "-q", f"{wheel}[sim]"], cwd=tmp_path)
-    work = tmp_path / "elsewhere"
-    work.mkdir()
-    exe = str(tmp_path / "venv" / "bin" / "offboard")
-    init = _run([exe, "init", "cfg"], cwd=work)
-    assert (work / "cfg" / "missions" / "demo.yaml").exists(), init.stdout
-    assert (work / "cfg" / "plants" / "demo.yaml").exists()
-    chk = _run([exe, "check", "cfg/missions/demo.yaml"], cwd=work)
-    assert "verdict: OK" in chk.stdout
-    demo = _run([exe, "demo", "--out", "demo"], cwd=work, timeout=600)
-    assert "completed" in demo.stdout, demo.stdout
-    assert (work / "demo" / "summary.json").exists() and (work / "demo" / "top_view.png").exists()
+def _has_matplotlib(py: Path) -> bool:
+    probe = "import importlib.util, sys; sys.exit(importlib.util.find_spec('matplotlib') is None)"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    return subprocess.run([str(py), "-c", probe], env=env).returncode == 0
 
 
-def test_companion_install_needs_no_simulator(wheel: Path, tmp_path: Path) -> None:
-    py = _venv(tmp_path / "venv")
-    _run([str(py), "-m", "pip", "install", "-q", *RUNTIME_DEPS], cwd=tmp_path)
-    _run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], cwd=tmp_path)
+def _companion_install(base: Path, wheel: Path) -> Path:
+    """A fresh venv with the runtime deps and the wheel without its deps."""
+    py = _venv(base / "venv")
+    _run([str(py), "-m", "pip", "install", "-q", *RUNTIME_DEPS], cwd=base)
+    _run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], cwd=base)
+    return py
+
+
+@pytest.fixture(scope="module")
+def companion_venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One venv for both tests (a venv and numpy/scipy cost seconds each): the companion
+    install, which the full test then extends with ``[sim]``."""
+    return _companion_install(tmp_path_factory.mktemp("venv"), wheel)
+
+
+def test_companion_install_needs_no_simulator(companion_venv: Path, wheel: Path,
+                                              tmp_path: Path) -> None:
+    py = companion_venv
+    if _has_matplotlib(py):  # the full test ran first and added [sim]: a venv of its own
+        py = _companion_install(tmp_path, wheel)
     work = tmp_path / "elsewhere"
     work.mkdir()
     _run([str(py), "-m", "offboard", "init", "cfg"], cwd=work)
@@ -86,3 +92,20 @@ def test_companion_install_needs_no_simulator(wheel: Path, tmp_path: Path) -> No
         "print('ok', len([n for n in sys.modules if n.startswith('offboard')]))\n")
     out = _run([str(py), "-c", probe], cwd=work)
     assert out.stdout.startswith("ok"), out.stdout
+
+
+def test_full_install_works_from_anywhere(companion_venv: Path, wheel: Path,
+                                         tmp_path: Path) -> None:
+    py = companion_venv
+    _run([str(py), "-m", "pip", "install", "-q", f"{wheel}[sim]"], cwd=tmp_path)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    exe = str(py.parent / "offboard")
+    init = _run([exe, "init", "cfg"], cwd=work)
+    assert (work / "cfg" / "missions" / "demo.yaml").exists(), init.stdout
+    assert (work / "cfg" / "plants" / "demo.yaml").exists()
+    chk = _run([exe, "check", "cfg/missions/demo.yaml"], cwd=work)
+    assert "verdict: OK" in chk.stdout
+    demo = _run([exe, "demo", "--out", "demo"], cwd=work, timeout=600)
+    assert "completed" in demo.stdout, demo.stdout
+    assert (work / "demo" / "summary.json").exists() and (work / "demo" / "top_view.png").exists()
