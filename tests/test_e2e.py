@@ -79,6 +79,8 @@ def test_cargo_in_rate_output(cargo_flight: tuple[dict, Path]) -> None:
     assert sc["max_err_after_steps_m"] < 0.1, sc["phases"]
     assert abs(sc["m_hat_rel_err"]) < 0.05, sc
     assert s["max_thrust_n"] <= s["thrust_bound_rigorous_n"]
+    # a vehicle the estimate can lift takes off without the mass ramp (docs/takeoff.md)
+    assert not any("ramping the mass" in e for _, e in s["events"]), s["events"]
 
 
 def test_rate_command_does_not_chatter(cargo_flight: tuple[dict, Path]) -> None:

@@ -230,6 +230,11 @@ TAKEOFF_SCHEMA: Schema = {
                          "ground (ArduCopter holds its attitude target while it thinks it is "
                          "landed, then releases it at once)"),
     "vertical_m": _f(0.5, 0.0, 100.0, lo_open=True, unit="m"),
+    "mass_ramp_s": _f(4.0, 0.0, 600.0, unit="s",
+                      doc="a vehicle still on the ground when the takeoff reference is "
+                          "well above it: the mass estimate ramps up, sweeping the mission's "
+                          "mass range in this long, and takes the thrust it lifted off at "
+                          "(0: none; docs/takeoff.md)"),
 }
 
 LANDING_SCHEMA: Schema = {
@@ -347,6 +352,7 @@ class TakeoffConfig:
     hold_s: float = 1.0
     vertical_s: float = 0.0
     vertical_m: float = 0.5
+    mass_ramp_s: float = 4.0
 
 
 @dataclass(frozen=True)

@@ -262,6 +262,18 @@ class BacksteppingController:
         self.yaw_hold_rad = None
         self.drag_hat = (0.0, 0.0, 0.0)
 
+    def raise_mass(self, m_kg: float) -> None:
+        """``m_hat`` (both ``Delta`` estimates) raised to ``m_kg``, inside ``[m_min, m_max]``;
+        never lowered. The take-off's thrust ramp (``docs/takeoff.md``); the law's
+        adaptation (16) takes over from there. A non-adaptive law keeps its estimate."""
+        p = self.params
+        if not p.adaptive or not math.isfinite(m_kg):
+            return
+        d = 1.0 / min(max(m_kg, p.m_min_kg), p.m_max_kg)
+        e = list(self.est)
+        e[0], e[4] = min(e[0], d), min(e[4], d)
+        self.est = tuple(e)  # type: ignore[assignment]
+
     def drag_value(self) -> Vec3:
         """The drag estimate in use: the raw one clipped to ``[0, drag_max_1_s]``."""
         hi = self.params.drag_max_1_s

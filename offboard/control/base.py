@@ -4,7 +4,8 @@ paper's law and the baselines it is compared with.
 A controller is stateful and pure: ``step(state, ref, dt_s, adapt)`` returns the command
 (:class:`~offboard.types.TorqueCommand` or :class:`~offboard.types.RateCommand`, as
 ``params.output`` says) and a :class:`ControllerStatus`; ``adapt`` False (on the ground)
-freezes whatever the law learns or integrates. ``params`` is the mission's
+freezes whatever the law learns or integrates; ``raise_mass(m_kg)`` is the take-off's
+thrust ramp (a vehicle heavier than the estimate, still on the ground). ``params`` is the mission's
 :class:`~offboard.control.backstepping.ControllerParams` (output, rate, g, mass range, rate
 clip: what the runner, the offline simulator and the summary read); ``est`` is in the
 backstepping layout (``Delta1, b1, Delta2, b2, beta``) so that the runner's finiteness check
@@ -20,12 +21,14 @@ thrust bounds the law's own (inf where it has none), ``vdot_rhs`` 0.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 from offboard.control.backstepping import ControllerParams, ControllerStatus, Estimates
 from offboard.types import RateCommand, Reference, TorqueCommand, Vec3, VehicleState
 
-__all__ = ["Command", "Controller", "ControllerStatus", "clip_rates", "nominal_estimates"]
+__all__ = ["Command", "Controller", "ControllerStatus", "clip_rates", "finite_command",
+           "nominal_estimates"]
 
 Command = TorqueCommand | RateCommand
 
@@ -44,6 +47,12 @@ class Controller(Protocol):
 
     def reset(self) -> None: ...
 
+    def raise_mass(self, m_kg: float) -> None:
+        """Fly with at least ``m_kg`` from now on (inside the law's mass bounds): a
+        take-off that needed more thrust than the estimate gave (``docs/takeoff.md``).
+        Laws that fly a fixed nominal mass ignore it."""
+        ...
+
 
 def nominal_estimates(m_kg: float, j_kg_m2: Vec3, b_m_s2: Vec3 = (0.0, 0.0, 0.0)
                       ) -> Estimates:
@@ -58,3 +67,9 @@ def clip_rates(w: Vec3, lim: Vec3) -> Vec3:
     """Each body rate clipped to ``[-lim_i, lim_i]``."""
     return (max(-lim[0], min(lim[0], w[0])), max(-lim[1], min(lim[1], w[1])),
             max(-lim[2], min(lim[2], w[2])))
+
+
+def finite_command(cmd: Command) -> bool:
+    """Every number of the command finite."""
+    rest = cmd.omega_frd_rad_s if isinstance(cmd, RateCommand) else cmd.torque_frd_nm
+    return all(math.isfinite(v) for v in (cmd.thrust_n, *rest))

@@ -260,6 +260,13 @@ class CascadeController:
         g, m = self.params.g_m_s2, self.gains.m_nominal_kg
         return max(m * (g - self.vel_int[2]) / g, 0.01 * m)
 
+    def raise_mass(self, m_kg: float) -> None:
+        """The vertical integrator moved so that it implies at least ``m_kg`` (the
+        take-off's thrust ramp, ``docs/takeoff.md``): ``i_vz = g (1 - m_kg / m)``."""
+        if math.isfinite(m_kg):
+            g, m = self.params.g_m_s2, self.gains.m_nominal_kg
+            self.vel_int[2] = min(self.vel_int[2], g * (1.0 - m_kg / m))
+
     @property
     def est(self) -> Estimates:
         """Implied mass and the horizontal disturbance the integrator cancels."""

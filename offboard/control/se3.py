@@ -153,6 +153,10 @@ class Se3Controller:
         """Forget the held heading."""
         self.yaw_hold_rad = None
 
+    def raise_mass(self, m_kg: float) -> None:
+        """Ignored: the law flies the nominal mass (a vehicle too heavy for it stays on
+        the ground, "never left the ground")."""
+
     def _heading(self, r: Mat3, ref: Reference) -> tuple[float, float]:
         if self.params.yaw_mode == "track":
             return ref.yaw_rad, ref.yaw_rate_rad_s

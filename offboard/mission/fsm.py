@@ -261,6 +261,7 @@ class MissionFSM:
         self._ex: _Exchange | None = None
         self._stage = ""
         self._lifted = False  # lift-off seen (see _check_liftoff)
+        self._lifted_now = False  # ... at this step
         self._noted: set[str] = set()
         self._states_seen = 0  # in WAIT_STATE: the granted rate is measured over these
         self.granted_rate_hz: float | None = None  # the state stream's rate, as measured
@@ -345,9 +346,11 @@ class MissionFSM:
             if self._actions or self._events:
                 return replace(final, actions=tuple(self._actions), events=tuple(self._events))
             return final
+        lifted_now, self._lifted_now = self._lifted_now, False
         return Step(phase=self.phase, actions=tuple(self._actions),
                     stream_setpoints=self._stream, reference_phase=self._ref_phase(),
-                    plan=self.plan, on_ground=self._on_ground(), events=tuple(self._events))
+                    plan=self.plan, on_ground=self._on_ground(), mass_ramp=self._mass_ramp(),
+                    lifted_off=lifted_now, events=tuple(self._events))
 
     # ---------------------------------------------------------------- helpers
 
@@ -850,6 +853,21 @@ class MissionFSM:
         return (self.phase in (Phase.DESCEND, Phase.TOUCHDOWN)
                 and self._obs.landed_state == MAV_LANDED_STATE_ON_GROUND)
 
+    def _lead_m(self) -> float | None:
+        """How far the reference is above the vehicle (m, up positive), None unknown."""
+        o, plan = self._obs, self.plan
+        if plan is None or o.pos_ned_m is None or o.state_time_s is None:
+            return None
+        return o.pos_ned_m[2] - plan.update(o.state_time_s).pos_ned_m[2]
+
+    def _mass_ramp(self) -> bool:
+        """Still on the ground in TAKEOFF with the reference REANCHOR_LEAD_M above: the
+        vehicle is heavier than the estimate lets the law lift (docs/takeoff.md)."""
+        if self._lifted or self.phase is not Phase.TAKEOFF or not self._stream:
+            return False
+        lead = self._lead_m()
+        return lead is not None and lead > REANCHOR_LEAD_M
+
     def _check_liftoff(self) -> None:
         """Lift-off: the autopilot says IN_AIR (EXTENDED_SYS_STATE) and the vehicle has risen
         CLIMB_CONFIRM_M (ArduCopter says IN_AIR once spooled, on the ground), or, from one that
@@ -867,7 +885,7 @@ class MissionFSM:
                 return
         elif height <= LIFTOFF_HEIGHT_M:
             return
-        self._lifted = True
+        self._lifted = self._lifted_now = True
         t = o.state_time_s
         lead = o.pos_ned_m[2] - plan.update(t).pos_ned_m[2]  # how far the reference is up
         if lead > REANCHOR_LEAD_M and plan.phase_at(t) == "takeoff":

@@ -76,6 +76,8 @@ class Step:
     reference_phase: str | None = None  # 'hold_start' | 'takeoff' | 'track' | 'descend'
     plan: ReferencePlan | None = None
     on_ground: bool = False  # armed on the ground: estimates frozen, body rates zero
+    mass_ramp: bool = False  # on the ground, the takeoff well above: ramp the mass estimate
+    lifted_off: bool = False  # lift-off detected at this step
     done: bool = False
     exit_code: int | None = None
     exit_reason: str = ""

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.config import Mission
+from offboard.control.base import finite_command
 from offboard.control.factory import make_controller
 from offboard.control.predictor import LatencyPredictor
 from offboard.link.connection import (
@@ -55,6 +56,7 @@ from offboard.runtime.latency import RttProbe
 from offboard.runtime.setpoints import SetpointSender
 from offboard.runtime.stategate import StateGate
 from offboard.runtime.status import StatusLine
+from offboard.runtime.takeoff import MassRamp
 from offboard.summary import FlightStats, expected_offset_m, flight_summary
 from offboard.types import RateCommand, TorqueCommand, VehicleState
 
@@ -122,6 +124,7 @@ class Runner:
                                       self.own_ids)
         self._last_hb = 0.0
         self._last_nvf_t = -1.0
+        self.mass_ramp = MassRamp(mission)  # the take-off's (docs/takeoff.md)
         self._wall0 = time.monotonic()
         # latency compensation (rate output): the predictor and the round-trip probe
         c = mission.controller
@@ -331,6 +334,7 @@ class Runner:
         ref = step.plan.update(st.t_s)
         h = self.horizon_s = self._horizon() if self._airborne(phase) else 0.0
         adapt = not step.on_ground
+        self._event(self.mass_ramp.apply(step, dt, self.ctrl, self._model_estimates()[0]))
         if self.predictor is not None and h > 0.0:
             # evaluate the law at the state the setpoint will meet, one round trip on
             sp = self.predictor.predict(st, h, *self._model_estimates())
@@ -339,9 +343,10 @@ class Runner:
             cmd, status = self.ctrl.step(st, ref, dt, adapt)
         if not adapt and isinstance(cmd, RateCommand):  # on the ground: no body rates
             cmd = RateCommand(cmd.thrust_n, (0.0, 0.0, 0.0))
-        if not _finite_cmd(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
+        if not finite_command(cmd) or not all(math.isfinite(x) for x in self.ctrl.est):
             self._trip(f"non-finite command {tuple(cmd)} or estimate {self.ctrl.est}")
             cmd = zero
+        self.mass_ramp.last_thrust_n = cmd.thrust_n
         return cmd, status, ref
 
     def _control_tick(self, st: VehicleState, dt: float, step: Step, stamp_us: int,
@@ -430,6 +435,8 @@ class Runner:
             self._event(f"SAFETY: {why}")
 
     def _event(self, text: str) -> None:
+        if not text:
+            return
         t = self.state.t_s if self.state is not None else 0.0
         self.events.append((round(t, 3), text))
         self.status_line.event(t, text)
@@ -506,12 +513,6 @@ class Runner:
             "safety_trips": self.safety_trips,
         })
         return s
-
-
-def _finite_cmd(cmd: RateCommand | TorqueCommand) -> bool:
-    vals = (cmd.thrust_n, *(cmd.omega_frd_rad_s if isinstance(cmd, RateCommand)
-                            else cmd.torque_frd_nm))
-    return all(math.isfinite(v) for v in vals)
 
 
 def _round3(x: float | None) -> float | None:
