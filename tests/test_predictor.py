@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from offboard.control.predictor import LatencyPredictor
+from offboard.control.predictor import LatencyPredictor, VelocityBias
 from offboard.geometry import euler_to_rot
 from offboard.types import VehicleState
 from sitl.dynamics import rk4_step
@@ -90,3 +90,76 @@ def test_hover_stays_put() -> None:
     for a, c, v in zip(got.pos_ned_m, st.pos_ned_m, st.vel_ned_m_s):
         assert abs(a - (c + v * 0.05)) < 1e-12
     assert got.vel_ned_m_s == st.vel_ned_m_s
+
+
+# ------------------------------------------------------------------ VelocityBias
+
+
+def _moving(t: float, bias: tuple = (0.0, 0.0, 0.0),
+            offset: tuple = (0.0, 0.0, 0.0)) -> VehicleState:
+    """A 1 m circle at 0.5 rad/s with a slow vertical wave; its velocity is the exact rate of
+    its position plus ``bias``."""
+    w = 0.5
+    pos = (offset[0] + math.cos(w * t), offset[1] + math.sin(w * t),
+           offset[2] - 1.5 + 0.1 * math.sin(0.3 * t))
+    vel = (-w * math.sin(w * t) + bias[0], w * math.cos(w * t) + bias[1],
+           0.03 * math.cos(0.3 * t) + bias[2])
+    return VehicleState(t, pos, vel, (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0),  # type: ignore
+                        (0.0, 0.0, 0.0))
+
+
+def _fly_bias(f: VelocityBias, t0: float, t1: float, dt: float = 0.01,
+              **kw: tuple) -> VehicleState:
+    out = None
+    for k in range(round((t1 - t0) / dt) + 1):
+        out = f.update(_moving(t0 + k * dt, **kw))
+    assert out is not None
+    return out
+
+
+def test_velocity_bias_converges_to_minus_the_bias() -> None:
+    c = (0.25, -0.2, 0.1)
+    f = VelocityBias(1.0)
+    _fly_bias(f, 0.0, 1.0, bias=c)
+    assert max(abs(b + x) for b, x in zip(f.bias_ned_m_s, c)) > 0.05  # not there after 1 tau
+    out = _fly_bias(f, 1.01, 8.0, bias=c)  # 8 tau
+    assert all(abs(b + x) < 0.01 for b, x in zip(f.bias_ned_m_s, c)), f.bias_ned_m_s
+    truth = _moving(out.t_s)
+    assert all(abs(v - u) < 0.01 for v, u in zip(out.vel_ned_m_s, truth.vel_ned_m_s))
+
+
+def test_velocity_bias_stays_zero_for_a_consistent_state() -> None:
+    f = VelocityBias(1.0)
+    for k in range(1001):
+        out = f.update(_moving(0.01 * k))
+        assert all(abs(b) < 0.005 for b in f.bias_ned_m_s), (k, f.bias_ned_m_s)
+    truth = _moving(10.0)
+    assert all(abs(v - u) < 0.005 for v, u in zip(out.vel_ned_m_s, truth.vel_ned_m_s))
+
+
+def test_velocity_bias_restarts_after_a_gap_longer_than_tau() -> None:
+    """No state for 3 tau, then the position has jumped by 2 m (an estimator reset): the
+    jump is not read as a velocity; the filter picks up from the new position."""
+    c = (0.25, -0.2, 0.1)
+    f = VelocityBias(1.0)
+    _fly_bias(f, 0.0, 8.0, bias=c)
+    before = f.bias_ned_m_s
+    jump = (2.0, -2.0, 1.0)
+    f.update(_moving(11.0, bias=c, offset=jump))  # 3 s after the last state
+    assert f.bias_ned_m_s == before
+    _fly_bias(f, 11.01, 12.0, bias=c, offset=jump)
+    assert all(abs(b + x) < 0.01 for b, x in zip(f.bias_ned_m_s, c)), f.bias_ned_m_s
+    # a gap shorter than tau is integrated across: the same jump then moves the bias
+    g = VelocityBias(1.0)
+    _fly_bias(g, 0.0, 8.0, bias=c)
+    g.update(_moving(8.5, bias=c, offset=jump))
+    assert max(abs(b - a) for b, a in zip(g.bias_ned_m_s, before)) > 0.5
+
+
+def test_velocity_bias_rejects_a_bad_tau() -> None:
+    import pytest
+
+    assert VelocityBias.make(None) is None
+    for tau in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError):
+            VelocityBias(tau)

@@ -113,15 +113,27 @@ def px4(tmp_path: Path) -> Any:
     if not exe:
         pytest.skip("OFFBOARD_PX4_SITL is not set (path to PX4's build/px4_sitl_default/"
                     "bin/px4; docs/real-sitl.md builds it)")
+    build = Path(exe).resolve().parent.parent
     rootfs = tmp_path / "rootfs"
-    shutil.copytree(Path(exe).resolve().parent.parent / "rootfs", rootfs)
+    # a copy of the build's rootfs without its state (parameters, dataman, logs, instance
+    # directories of earlier runs), so each flight starts from the default parameters
+    shutil.copytree(build / "rootfs", rootfs, symlinks=True,
+                    ignore=shutil.ignore_patterns("parameters*.bson", "dataman", "eeprom",
+                                                  "log", "etc", "[0-9]*"))
     env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim")
-    proc = subprocess.Popen([exe, "-d"], cwd=rootfs, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    # `px4 -d` with no path runs in the BUILD rootfs whatever cwd is (platforms/posix/src/px4/
+    # common/main.cpp); `-w DIR <build>/etc` makes it work in the copy (its log/*.ulg too)
+    log = (tmp_path / "px4.log").open("w")
+    proc = subprocess.Popen([exe, "-d", "-w", str(rootfs), str(build / "etc")], cwd=rootfs,
+                            env=env, stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL)
     time.sleep(15.0)  # estimator settles; the app itself may start any time (one clock)
     yield proc
     proc.terminate()
     proc.wait(10)
+    log.close()
+    # it really ran in the copy: its flight log is there
+    assert list(rootfs.glob("log/*/*.ulg")), f"no PX4 log under {rootfs}"
 
 
 @pytest.fixture

@@ -214,6 +214,11 @@ LINK_SCHEMA: Schema = {
     "latency_s": _f(0.0, 0.0, 1.0, unit="s",
                     doc="expected delay from the state's sample to its setpoint acting "
                         "(the stability check and gains: auto use it)"),
+    "velocity_bias_tau_s": _f(None, 0.0, 60.0, lo_open=True, unit="s", nullable=True,
+                              doc="estimate the autopilot's velocity bias against the rate of "
+                                  "its own position with this time constant and remove it "
+                                  "(offboard.control.predictor.VelocityBias; PX4 EKF2 on "
+                                  "SIH needs it); null: off"),
     "quiet_streams": Spec("bool", True,
                           doc="turn off, on this link, the telemetry streams the app does not "
                               "read (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, "
@@ -315,6 +320,7 @@ class LinkConfig:
     signing_key_file: str | None = None
     quiet_streams: bool = True
     latency_s: float = 0.0
+    velocity_bias_tau_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,9 @@ track): ``R' = R S(w_cmd)``, ``v' = g u3 + b_hat - (T_cmd / m_hat) R u3``,
 ``p' = v``, ``w = w_cmd``. The setpoints that act in ``[t, t + H)`` are those sent
 for the states stamped in ``[t - H, t)``, each held for its tick, shifted by ``H``.
 Pure: no clock, no I/O; ``H`` is given by the caller (the runner measures it).
+
+:class:`VelocityBias` (``link.velocity_bias_tau_s``) corrects the state before that: the
+autopilot's velocity made consistent with its own position.
 """
 
 from __future__ import annotations
@@ -118,3 +121,73 @@ def _rotate(r: Mat3 | tuple[float, ...], w: Vec3, dt: float) -> Mat3:
             r3 * e02 + r4 * e12 + r5 * e22,
             r6 * e00 + r7 * e10 + r8 * e20, r6 * e01 + r7 * e11 + r8 * e21,
             r6 * e02 + r7 * e12 + r8 * e22)
+
+
+class VelocityBias:
+    """``link.velocity_bias_tau_s``: the velocity made consistent with the position.
+
+    PX4's EKF2 on SIH reports a velocity that is off from the rate of its own position estimate
+    by 0.2-0.3 m/s for seconds at a time (``docs/real-sitl.md``, "Why PX4 SIH missed the
+    bar"): the position is held to GPS, the velocity is not. A soft position loop turns
+    a velocity bias ``c`` into a position error of about ``c (2 / w_pos)``: 0.4 m at 1.26 rad/s.
+
+    A second-order complementary filter estimates that bias from the position: ``p_hat`` follows
+    ``v_meas + c_hat`` and is pulled to the measured position, ``c_hat`` integrates what is left::
+
+        e = p - p_hat,   p_hat' = v_meas + c_hat + (2 / tau) e,   c_hat' = e / tau^2
+
+    (both poles at ``1 / tau``). The velocity used is ``v_meas + c_hat``: the autopilot's velocity
+    above ``1 / tau``, its position's rate below. A state whose velocity is the rate of its
+    position leaves ``c_hat`` at zero.
+
+    The times are the states' own (vehicle clock).
+    """
+
+    def __init__(self, tau_s: float, max_bias_m_s: float = 1.0) -> None:
+        if not tau_s > 0.0:
+            raise ValueError(f"tau_s must be > 0, got {tau_s}")
+        self.tau_s = tau_s
+        self.max_bias_m_s = max_bias_m_s
+        self.bias_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
+        self._pos_hat_ned_m: Vec3 | None = None
+        self._t_s: float | None = None
+
+    @classmethod
+    def make(cls, tau_s: float | None) -> VelocityBias | None:
+        """The filter for ``link.velocity_bias_tau_s``; None when it is null (off)."""
+        return None if tau_s is None else cls(tau_s)
+
+    def reset(self) -> None:
+        """Forget the bias and the position estimate."""
+        self.bias_ned_m_s = (0.0, 0.0, 0.0)
+        self._pos_hat_ned_m = None
+        self._t_s = None
+
+    def update(self, st: VehicleState) -> VehicleState:
+        """Take one state (time order), return it with the velocity corrected by the bias."""
+        if self._pos_hat_ned_m is None or self._t_s is None or st.t_s <= self._t_s:
+            if self._pos_hat_ned_m is None:
+                self._pos_hat_ned_m = st.pos_ned_m
+            self._t_s = st.t_s if self._t_s is None else max(self._t_s, st.t_s)
+            return self.apply(st)
+        # a gap longer than tau is not integrated across: the filter restarts from here
+        dt = st.t_s - self._t_s
+        self._t_s = st.t_s
+        if dt > self.tau_s:
+            self._pos_hat_ned_m = st.pos_ned_m
+            return self.apply(st)
+        k1, k2, lim = 2.0 / self.tau_s, 1.0 / (self.tau_s * self.tau_s), self.max_bias_m_s
+        ph, c = [], []
+        for p, p_hat, v, b in zip(st.pos_ned_m, self._pos_hat_ned_m, st.vel_ned_m_s,
+                                  self.bias_ned_m_s):
+            e = p - p_hat
+            ph.append(p_hat + dt * (v + b + k1 * e))
+            c.append(min(max(b + dt * k2 * e, -lim), lim))
+        self._pos_hat_ned_m = (ph[0], ph[1], ph[2])
+        self.bias_ned_m_s = (c[0], c[1], c[2])
+        return self.apply(st)
+
+    def apply(self, st: VehicleState) -> VehicleState:
+        """``st`` with the current bias added to its velocity."""
+        v, c = st.vel_ned_m_s, self.bias_ned_m_s
+        return st._replace(vel_ned_m_s=(v[0] + c[0], v[1] + c[1], v[2] + c[2]))

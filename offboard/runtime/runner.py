@@ -33,7 +33,7 @@ from typing import Any
 from offboard.config import Mission
 from offboard.control.base import finite_command
 from offboard.control.factory import make_controller
-from offboard.control.predictor import LatencyPredictor
+from offboard.control.predictor import LatencyPredictor, VelocityBias
 from offboard.link.connection import (
     Link,
     LinkError,
@@ -136,6 +136,7 @@ class Runner:
         self.horizon_s = 0.0  # the horizon of the last tick
         self._lock0: tuple[float, float] | None = None  # lockstep: (clock, vehicle time)
         self.gate = StateGate()
+        self.velbias = VelocityBias.make(mission.link.velocity_bias_tau_s)
         self.pairer = StatePairer()  # the state where ODOMETRY is not streamed (ArduCopter)
 
     # ------------------------------------------------------------------ setup
@@ -298,6 +299,7 @@ class Runner:
         if self.opts.lockstep and self._lock0 is None:
             self._lock0 = (self._clock(), st.t_s)
         step_s = self.gate.accept(st, now)
+        st = self.velbias.update(st) if self.velbias is not None else st
         period = 1.0 / min(self.mission.rate_hz, self.obs.state_rate_hz or math.inf)
         dt = period if step_s is None else step_s
         if step_s is not None and dt > 1.5 * period and self.machine.streaming:
@@ -481,8 +483,7 @@ class Runner:
             "exit_code": self.exit_code,
             "url": self.url,
             "autopilot": self.machine.autopilot_name,
-            "autopilot_version": (list(self.machine.autopilot_version)
-                                  if self.machine.autopilot_version else None),
+            "autopilot_version": list(self.machine.autopilot_version or ()) or None,
             "tick_latency_p50_ms": lat.quantile(0.50) if lat else None,
             "tick_latency_p99_ms": lat.quantile(0.99) if lat else None,
             "tick_latency_max_ms": lat.max if lat else None,

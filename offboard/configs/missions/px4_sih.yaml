@@ -10,6 +10,9 @@ autopilot: px4
 link:
   url: udpin:127.0.0.1:14540
   latency_s: 0.01
+  # PX4 EKF2 on SIH: its velocity is off from the rate of its position by 0.2-0.3 m/s for
+  # seconds (docs/real-sitl.md, "Why PX4 SIH missed the bar"); estimate and remove that bias
+  velocity_bias_tau_s: 1.0
   target_sysid: 1
   target_compid: 1
   compid: 191
@@ -27,6 +30,10 @@ controller:
   output: rate
   rate_hz: 100
   gains: auto          # designed from the vehicle section (docs/design.md)
+  adaptation:
+    # EKF2's tilt error (~2.4 deg, held by its accel-bias estimate) is a horizontal
+    # disturbance of ~0.4 m/s^2 that wanders in ~10 s: the default 95 s cannot follow it
+    disturbance_tau_s: 5.0
   rate_output:
     latency_compensation: auto
   yaw:
