@@ -1,11 +1,13 @@
-"""Fly every zoo vehicle with gains: auto, offline, in rate and torque output; print the
-README's table (steady mean error, clip share after convergence, m_hat after the +30 %
-step, pre-flight verdict).
+"""Fly every zoo vehicle with gains: auto, offline and through the MAVLink SITL in lockstep,
+in rate and torque output; print the README's table (steady mean error, clip share after
+convergence, m_hat after the +30 % step, pre-flight verdict).
 
-    python benchmarks/zoo_table.py
+    python benchmarks/zoo_table.py [--offline-only]
 
 Offline (sitl.offline.simulate) from the path's start: the plants' ground is off and their
-after-take-off events count from t = 0.
+after-take-off events count from t = 0. Lockstep: the whole flight (take-off from the
+ground, the step 25 s after lift-off, landing) against ``offboard sitl``, scored against
+the SITL's truth log.
 """
 
 from __future__ import annotations
@@ -50,22 +52,67 @@ def fly(name: str, output: str) -> dict[str, object]:
     return row
 
 
+def fly_lockstep(name: str, output: str, out_dir: Path) -> dict[str, object]:
+    """The whole flight through the MAVLink SITL in lockstep: the summary's verdict and
+    steady error, the clip share, m_hat against the truth log."""
+    import json
+
+    import yaml
+
+    from offboard.runtime.runner import Runner, RunOptions
+    from offboard_lab.demo import free_udp_port, score, start_sitl, stop_child
+
+    doc = yaml.safe_load((ROOT / "missions" / f"{name}.yaml").read_text())
+    doc["controller"]["output"] = output
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mf = out_dir / "mission.yaml"
+    mf.write_text(yaml.safe_dump(doc))
+    app, sitl = free_udp_port(), free_udp_port()
+    child = start_sitl(str(ROOT / "plants" / f"{name}.yaml"), app, sitl, lockstep=True,
+                       truth=out_dir / "truth.csv", autopilot="px4", duration_s=400.0)
+    try:
+        code = Runner(load_mission(mf), RunOptions(
+            url=f"udpin:127.0.0.1:{app}", out_dir=str(out_dir), lockstep=True,
+            status_line=False, max_wall_s=240.0)).run()
+    finally:
+        stop_child(child)
+    s = json.loads((out_dir / "summary.json").read_text())
+    sc = score(out_dir)
+    return {"code": code, "exit": s["exit_reason"].split(":")[0],
+            "ss_mean_err_m": s.get("ss_mean_err_m"), "clip": s.get("rate_clip_share"),
+            "m_hat_rel_err": sc.get("m_hat_rel_err")}
+
+
 def main() -> int:
+    import tempfile
+
+    lockstep = "--offline-only" not in sys.argv[1:]
     print("| vehicle | output | delta m/s | pre-flight | steady mean error | clip share | "
-          "m_hat / truth after +30 % | tilt RMS | verdict |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "m_hat / truth after +30 % | tilt RMS | verdict | lockstep SITL: error, clip, "
+          "m_hat error, verdict |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    tmp = Path(tempfile.mkdtemp(prefix="zoo_"))
     for name in ZOO:
         for out in ("rate", "torque"):
             r = fly(name, out)
             if "exit" not in r:
                 print(f"| {name} | {out} | {r['delta']:.3g} | {r['preflight']} | - | - | - | - "
-                      f"| refused |")
+                      f"| refused | - |")
                 continue
             clip = "-" if r["clip"] is None else f"{100 * r['clip']:.2f} %"
             err = abs(r["m_hat"] / r["m_true"] - 1)  # type: ignore[operator]
+            ls = "not flown"
+            if lockstep:
+                k = fly_lockstep(name, out, tmp / f"{name}_{out}")
+                kc = "-" if k["clip"] is None else f"{100 * k['clip']:.2f} %"  # type: ignore[operator]
+                me = k["m_hat_rel_err"]
+                mt = "-" if me is None else f"{100 * abs(me):.1f} %"  # type: ignore[arg-type]
+                e = k["ss_mean_err_m"]
+                et = "-" if e is None else f"{e:.4f} m"
+                ls = f"{et}, {kc}, {mt}, {k['exit']}"
             print(f"| {name} | {out} | {r['delta']:.3g} | ok | {r['ss_mean_err_m']:.4f} m | "
                   f"{clip} | {r['m_hat']:.4g} / {r['m_true']:.4g} kg ({100 * err:.1f} %) | "
-                  f"{r['tilt_rms_deg']:.2f} deg | {r['exit']} |", flush=True)
+                  f"{r['tilt_rms_deg']:.2f} deg | {r['exit']} | {ls} |", flush=True)
     return 0
 
 

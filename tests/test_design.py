@@ -169,7 +169,7 @@ def test_auto_mission_loads_and_reports_its_gains() -> None:
     assert m.design is not None and m.design.params is m.controller
     p = m.controller
     assert p.bias_compensation and p.bias_axis == "thrust"
-    assert p.b_hat0_m_s2[2] == pytest.approx(-p.delta / p.zeta)
+    assert p.pseudo_ff and p.b_hat0_m_s2 == (0.0, 0.0, 0.0)  # the feed-forward carries it
     assert p.m_hat0_kg == pytest.approx(m.vehicle.m_nominal_kg)
     r = check(m, n_samples=500)
     text = r.format()
@@ -200,3 +200,35 @@ def test_thrust_verdict_uses_what_the_plan_needs() -> None:
     assert any("rigorous thrust bound" in w for w in r.warnings)
     low = check(replace(m, vehicle=replace(m.vehicle, thrust_max_n=0.5)), n_samples=500)
     assert not low.ok and any("the plan needs up to" in x for x in low.reasons)
+
+
+@pytest.mark.parametrize("output", ["rate", "torque"])
+def test_pseudo_ff_is_the_law_with_b1_at_its_rotating_equilibrium(output: str) -> None:
+    """pseudo_ff feeds -(delta/zeta) b3_d into b1: the same command as the law without it
+    whose b1_hat sits at -(delta/zeta) b3_d (b3_d the reference's thrust axis), wherever
+    the reference accelerates; b1_hat is then free to carry the true disturbance only."""
+    from dataclasses import replace as dc_replace
+
+    from offboard.control.backstepping import BacksteppingController
+    from offboard.types import Reference, VehicleState
+
+    p = load_mission(CONFIGS / "missions" / "f450.yaml").controller
+    p = dc_replace(p, output=output, drag_max_1_s=0.0)
+    a = BacksteppingController(p)
+    b = BacksteppingController(dc_replace(p, pseudo_ff=False))
+    g = p.g_m_s2
+    st = VehicleState(3.0, (0.1, -0.05, -1.0), (0.3, 0.2, 0.0),
+                      (1.0, 0.0, 0.05, 0.0, 1.0, -0.03, -0.05, 0.03, 1.0), (0.1, -0.2, 0.0))
+    for acc in ((0.0, 0.0, 0.0), (0.16, -0.3, 0.1), (-1.0, 0.5, 0.0)):
+        ref = Reference(3.0, (0.0, 0.0, -1.0), (0.3, 0.0, 0.0), acc)
+        q = (-acc[0], -acc[1], g - acc[2])
+        n = math.sqrt(sum(x * x for x in q))
+        d = 1.0 / 1.5
+        ea = (d, 0.0, 0.0, 0.0, d, 0.0, 0.0, 0.0, *a.est[8:])
+        eb = (d, *(-(p.delta / p.zeta) * x / n for x in q), d, 0.0, 0.0, 0.0, *a.est[8:])
+        ca, _, _ = a.evaluate(st, ref, ea)
+        cb, _, _ = b.evaluate(st, ref, eb)
+        assert ca.thrust_n == pytest.approx(cb.thrust_n, rel=1e-12)
+        assert ca[1] == pytest.approx(cb[1], rel=1e-9, abs=1e-12)
+        ff_off = BacksteppingController(dc_replace(p, pseudo_ff=False)).evaluate(st, ref, ea)[0]
+        assert abs(ff_off.thrust_n - ca.thrust_n) > 1e-3  # the feed-forward matters

@@ -193,7 +193,4 @@ def test_bundled_missions_pass_except_the_refusal() -> None:
         else:
             verdicts[f.stem] = check(m, n_samples=N).ok
     assert verdicts.pop("refuse_thrust") is False
-    # the heavy lifter's 120 ms motors behind PX4's default rate loop: gains: auto finds no
-    # delta with the required delay margin, and says so (docs/design.md, README zoo table)
-    assert verdicts.pop("heavy_lift") is False
     assert all(verdicts.values()), verdicts

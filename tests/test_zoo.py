@@ -1,8 +1,9 @@
 """The plant zoo flown with gains: auto (issue 10): offline in both outputs and through the
-MAVLink SITL in lockstep in rate output, against the issue's bars: steady mean error at
-most 0.03 m on a 1 m circle at 0.4 m/s, the rate command at its clip under 1 % of the time,
-m_hat within 5 % of the truth after the +30 % mass step; where the check refuses, the
-refusal names its reason. The table in the README is benchmarks/zoo_table.py."""
+MAVLink SITL in lockstep, against the issue's bars: steady mean error at most 0.03 m on a
+1 m circle at 0.4 m/s, the rate command at its clip under 1 % of the time, m_hat within 5 %
+of the truth after the +30 % mass step. Every zoo vehicle passes the check in both outputs
+now; the suite flies the lockstep cases that were hardest (the 30 g vehicle and the heavy
+lifter), benchmarks/zoo_table.py flies all ten (the README's table)."""
 
 from __future__ import annotations
 
@@ -17,10 +18,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 pytestmark = pytest.mark.slow
 
-# (vehicle, output): the cases that meet the bars offline (README table); the others are
-# below, each with what it does instead
-FLY = [("paper", "rate"), ("paper", "torque"), ("crazyflie", "rate"), ("racer250", "rate"),
-       ("racer250", "torque"), ("f450", "rate")]
+ZOO = ("paper", "crazyflie", "racer250", "f450", "heavy_lift")
+FLY = [(n, o) for n in ZOO for o in ("rate", "torque")]
 
 
 def _bars(row: dict, m_tol: float = 0.05) -> None:
@@ -37,24 +36,20 @@ def test_zoo_offline_meets_the_bars(name: str, output: str) -> None:
     _bars(zoo_table.fly(name, output))
 
 
-def test_heavy_lift_is_refused_with_the_reason() -> None:
-    """120 ms motors behind PX4's default rate loop: no delta keeps the delay margin."""
-    import zoo_table
-
-    for out in ("rate", "torque"):
-        row = zoo_table.fly("heavy_lift", out)
-        assert "exit" not in row
-        assert "gains: auto found no stable design" in str(row["preflight"])
-        assert "ms of extra delay" in str(row["preflight"])
-
-
-@pytest.mark.parametrize("name", ["crazyflie", "racer250", "f450"])
-def test_zoo_through_the_sitl_in_lockstep(name: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("name", "output"), [("crazyflie", "rate"), ("crazyflie", "torque"),
+                                            ("f450", "rate"), ("heavy_lift", "rate"),
+                                            ("heavy_lift", "torque")])
+def test_zoo_through_the_sitl_in_lockstep(name: str, output: str, tmp_path: Path) -> None:
     """The whole flight (prime, offboard, arm, take-off from the ground, the circle with
-    the +30 % step 25 s after lift-off, landing) over MAVLink, in rate output."""
+    the +30 % step 25 s after lift-off, landing) over MAVLink."""
+    import yaml
     from test_e2e import MISSIONS, PLANTS, fly
 
-    s = fly(MISSIONS / f"{name}.yaml", PLANTS / f"{name}.yaml", tmp_path)
+    doc = yaml.safe_load((MISSIONS / f"{name}.yaml").read_text())
+    doc["controller"]["output"] = output
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(yaml.safe_dump(doc))
+    s = fly(mission, PLANTS / f"{name}.yaml", tmp_path / "out")
     assert s["_code"] == 0, s["exit_reason"]
     assert s["ss_mean_err_m"] <= 0.03, s
     assert (s.get("rate_clip_share") or 0.0) < 0.01, s

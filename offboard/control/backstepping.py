@@ -78,6 +78,9 @@ class ControllerParams:
     tau_ff_s: float = 0.0
     bias_compensation: bool = False
     bias_axis: str = "down"  # "down": shift the reference along NED z; "thrust": along b3_d
+    # feed the law's pseudo-disturbance -(delta / zeta) b3_d forward into b1 (b3_d the
+    # reference's thrust axis): b1_hat then carries only the true disturbance
+    pseudo_ff: bool = False
     drag_max_1_s: float = 0.0  # linear-drag estimate bound (per mass, 1/s); 0: no estimate
     lambda_drag: Vec3 = (0.0, 0.0, 0.0)  # its adaptation rate per NED axis
     yaw_mode: str = "none"  # "none" | "hold" | "track"
@@ -229,6 +232,7 @@ class BacksteppingController:
     _bias_m: float = field(init=False, repr=False)
     _bias_thrust: bool = field(init=False, repr=False)
     _drag_on: bool = field(init=False, repr=False)
+    _pseudo_ff: bool = field(init=False, repr=False)
     _c: _Consts = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -239,6 +243,7 @@ class BacksteppingController:
         self._bias_m = self.params.steady_offset_m() if self.params.bias_compensation else 0.0
         self._bias_thrust = self.params.bias_compensation and self.params.bias_axis == "thrust"
         self._drag_on = self.params.drag_max_1_s > 0.0
+        self._pseudo_ff = self.params.pseudo_ff
         if self._bias_thrust:
             self._bias_m = 0.0
         p = self.params
@@ -340,6 +345,22 @@ class BacksteppingController:
             pdy -= oy
             pdz -= oz
 
+        ffx = ffy = ffz = 0.0  # the pseudo-disturbance feed-forward and its rate
+        dfx = dfy = dfz = 0.0
+        if self._pseudo_ff:
+            bb = self._pb
+            qx, qy, qz = (-adx + bb.value(b2x) + fx_, -ady + bb.value(b2y) + fy_,
+                          g - adz + bb.value(b2z) + fz_)
+            qn = math.sqrt(qx * qx + qy * qy + qz * qz) or 1.0
+            qx, qy, qz = qx / qn, qy / qn, qz / qn
+            kf = -dl / zeta
+            ffx, ffy, ffz = kf * qx, kf * qy, kf * qz
+            # d/dt of q/|q| with q' = -j_d: (I - q q^T) q' / |q|
+            qj = -(qx * jdx + qy * jdy + qz * jdz)
+            dfx = kf * (-jdx - qj * qx) / qn
+            dfy = kf * (-jdy - qj * qy) / qn
+            dfz = kf * (-jdz - qj * qz) / qn
+
         # (9)-(11): z1, z1' ; (10): z2 = z1' - R delta
         z1x = px - pdx
         z1y = py - pdy
@@ -384,6 +405,9 @@ class BacksteppingController:
             h1x += fx_
             h1y += fy_
             h1z += fz_
+        h1x += ffx
+        h1y += ffy
+        h1z += ffz
 
         # a and n = R^T a (note 2)
         ax = h1x - adx + k2 * s2x + s0x
@@ -440,6 +464,9 @@ class BacksteppingController:
             ux -= cx_ * adx
             uy -= cy_ * ady
             uz -= cz_ * adz
+        ux += dfx
+        uy += dfy
+        uz += dfz
         phi1 = -(w2 * n3 - w3 * n2) + r00 * ux + r10 * uy + r20 * uz
         phi2 = -(w3 * n1 - w1 * n3) + r01 * ux + r11 * uy + r21 * uz
         rz1 = r00 * z20x + r10 * z20y + r20 * z20z  # (R^T z20)_1

@@ -153,7 +153,9 @@ def stability(mission: Any) -> StabilityReport:
         # a delay can stabilise a lightly damped loop: a margin counts only where the
         # loop is stable at no extra delay too (delay_margin_s starts there)
         corners.append({"mass_kg": lm.mass_kg, "j_kg_m2": list(lm.j_kg_m2),
-                        "acc_ned_m_s2": list(lm.acc_ned_m_s2), "rho": lin.rho,
+                        "acc_ned_m_s2": list(lm.acc_ned_m_s2),
+                        "actuator_tau_s": lm.actuator_tau_s, "rate_kp": lm.rate_kp,
+                        "rho": lin.rho,
                         "neutral": lin.neutral, "stable": lin.stable,
                         "delay_margin_s": dm})
         worst_rho = max(worst_rho, lin.rho)

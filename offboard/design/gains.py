@@ -16,7 +16,10 @@ The rule (``docs/design.md`` derives it):
    ``A = k2 s + k1 zeta s (k2 s zeta + 1)``, ``B = k1 s (1 + k2 s zeta)`` and ``s =
    sigma_max``; ``k1, k2`` place both roots at ``w_pos = w_att / 5`` (critical damping),
    ``w_pos`` at most 3 rad/s (real roots need ``w_pos <= 2 / zeta``).
-   ``zeta = 0.5`` (the paper's); ``sigma_max = max(1.5,
+   ``zeta = 0.5`` (the paper's); where no ``delta`` passes with it, 1 and then 2 are
+   tried: the law's pseudo-disturbance ``(delta / zeta) b3`` (rule 4) feeds the tilt back
+   with a gain of about ``1 / zeta`` that no ``delta`` weakens, and it is what a slow
+   inner loop's resonance cannot take (``docs/design.md``). ``sigma_max = max(1.5,
    delta / (0.4 zeta))`` keeps the hover point ``sigma(z0) = delta / zeta`` in the
    saturation's linear part.
 3. **Adaptation in scale-free terms.** About hover the mass estimate converges with time
@@ -57,11 +60,13 @@ __all__ = ["DELTA_PAPER", "J_PAPER", "Design", "InnerLoop", "design", "loop_mode
 
 J_PAPER = 6.5e-4
 DELTA_PAPER = 0.05
-ZETA = 0.5
+ZETA = 0.5  # the paper's
+ZETAS = (ZETA, 1.0, 2.0)  # tried in turn when no delta passes (rule 1)
 SEPARATION = 5.0  # w_att / w_pos
 W_POS_MAX = 3.0  # rad/s (the structure needs w_pos <= 2 / zeta for real roots)
 DELTA_MAX = 6.0  # m/s: beyond it the design gives up
 DELTA_STEP = 1.2
+UNCERTAINTY = 1.2  # the stated actuator lag and rate-loop gain may be off by this factor
 
 
 @dataclass(frozen=True)
@@ -127,16 +132,16 @@ def _position_gains(w_pos: float, tau: float, s: float, zeta: float) -> tuple[fl
 def gains_for_delta(base: ControllerParams, delta: float, inner: InnerLoop, m_nom_kg: float,
                     bbar_m_s2: float, j_nom: Vec3, max_rate_rad_s: float,
                     mass_tau_s: float | None, disturbance_tau_s: float | None,
-                    g: float, drag_max_1_s: float = 0.0, speed_m_s: float = 0.0
+                    g: float, drag_max_1_s: float = 0.0, speed_m_s: float = 0.0,
+                    zeta: float = ZETA
                     ) -> tuple[ControllerParams, float, float, float, float]:
     """The whole parameter set for one ``delta``: ``(params, w_att, w_pos, tau_m, tau_b)``."""
-    zeta = ZETA
     w_att = g / delta
-    w_pos = min(w_att / SEPARATION, W_POS_MAX)
+    w_pos = min(w_att / SEPARATION, W_POS_MAX, 2.0 / zeta)
     s = max(1.5, delta / (0.4 * zeta))
     k1, k2 = _position_gains(w_pos, delta / g, s, zeta)
     k3 = w_att / s
-    tau_m = mass_tau_s if mass_tau_s is not None else max(1.5, 4.0 / w_pos)
+    tau_m = mass_tau_s if mass_tau_s is not None else max(1.5, 1.0 / w_pos)
     tau_b = disturbance_tau_s if disturbance_tau_s is not None else max(60.0, 30.0 * tau_m)
     c = 1.0 + k2 * zeta * s
     gamma1 = c / (tau_m * g * g * zeta * m_nom_kg * m_nom_kg)
@@ -150,7 +155,8 @@ def gains_for_delta(base: ControllerParams, delta: float, inner: InnerLoop, m_no
         base, k1=k1, k2=k2, k3=k3, zeta=zeta, sigma_max=s, delta=delta,
         gamma1=gamma1, gamma2=gamma1 * 0.0125, lambda1=(lam1,) * 3, lambda2=(lam1,) * 3,
         gamma_beta=(gb[0], gb[1]), bbar_m_s2=bbar_m_s2 + pseudo,
-        b_hat0_m_s2=(0.0, 0.0, -pseudo), bias_compensation=True, bias_axis="thrust",
+        b_hat0_m_s2=(0.0, 0.0, 0.0), pseudo_ff=True, bias_compensation=True,
+        bias_axis="thrust",
         rate_clip_rad_s=0.6 * max_rate_rad_s if base.output == "rate" else None,
         tau_ff_s=0.0, drag_max_1_s=drag_max_1_s, lambda_drag=(lam_d, lam_d, 0.0),
     )
@@ -179,6 +185,17 @@ def loop_models(p: ControllerParams, inner: InnerLoop, m_range_kg: tuple[float, 
                     actuator_tau_s=inner.actuator_tau_s, rate_kp=kp, rate_ki=ki, rate_kd=kd,
                     latency_s=inner.latency_s, predictor_horizon_s=inner.predictor_horizon_s,
                     acc_ned_m_s2=a, g_m_s2=g))
+    # robustness: the lags and the rate loop are known only roughly. A loop that is stable
+    # only for the stated values can hide a nearly undamped inner-loop resonance (the 30 g
+    # vehicle: 0.3 % damping at 51 rad/s, unstable with 25 % more motor lag, limit-cycling
+    # in simulation); at hover and the heavy corner, the lag is UNCERTAINTY times longer
+    # and the rate loop UNCERTAINTY times softer
+    base_lm = out[-1] if len(accs) == 1 else out[-2]
+    if inner.actuator_tau_s > 0.0:
+        out.append(replace(base_lm, actuator_tau_s=UNCERTAINTY * inner.actuator_tau_s))
+    if p.output == "rate":
+        out.append(replace(base_lm, rate_kp=kp / UNCERTAINTY, rate_ki=ki / UNCERTAINTY,
+                           rate_kd=kd / UNCERTAINTY))
     return out
 
 
@@ -214,28 +231,32 @@ def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_k
     g = base.g_m_s2
     out = base.output
     need = required_margin_s(inner, out)
-    delta = max(1.5 * 0.69 * g / inner.rate_hz, 0.03, 0.5 * g * inner.tau_in_s(out))
+    delta0 = max(1.5 * 0.69 * g / inner.rate_hz, 0.03, 0.5 * g * inner.tau_in_s(out))
     tried: list[tuple[float, float]] = []
-    while delta <= DELTA_MAX:
-        p, w_att, w_pos, tau_m, tau_b = gains_for_delta(
-            base, delta, inner, m_nominal_kg, bbar_m_s2, j_nominal_kg_m2, max_rate_rad_s,
-            mass_tau_s, disturbance_tau_s, g, drag_max_1_s, speed_m_s)
-        models = loop_models(p, inner, (m_min_kg, m_max_kg), j_nominal_kg_m2,
-                             acc_peak_ned_m_s2, g)
-        if out == "rate":
-            cands = [0.0, 1.0 / inner.rate_pid[0], 1.0 / inner.rate_pid[0]
-                     + inner.actuator_tau_s]
-            hover = replace(models[0], latency_s=models[0].latency_s + need)
-            scored = [(linearize(replace(p, tau_ff_s=tf), hover).rho, tf) for tf in cands]
-            p = replace(p, tau_ff_s=min(scored)[1])
-        ok = passes(p, models, need)
-        tried.append((delta, 1.0 if ok else 0.0))
-        if ok:
-            wm = worst_margin(p, models, max(4.0 * need, 0.05))
-            return Design(p, w_att, w_pos, inner.tau_in_s(out), wm, need, tau_m, tau_b,
-                          tuple(tried))
-        delta *= DELTA_STEP
-    why = (f"no delta up to {DELTA_MAX:g} m/s keeps the loop stable with {need * 1e3:.1f} ms "
+    for zeta in ZETAS:
+        delta = delta0
+        while delta <= DELTA_MAX:
+            p, w_att, w_pos, tau_m, tau_b = gains_for_delta(
+                base, delta, inner, m_nominal_kg, bbar_m_s2, j_nominal_kg_m2, max_rate_rad_s,
+                mass_tau_s, disturbance_tau_s, g, drag_max_1_s, speed_m_s, zeta)
+            models = loop_models(p, inner, (m_min_kg, m_max_kg), j_nominal_kg_m2,
+                                 acc_peak_ned_m_s2, g)
+            if out == "rate":
+                cands = [0.0, 1.0 / inner.rate_pid[0], 1.0 / inner.rate_pid[0]
+                         + inner.actuator_tau_s]
+                hover = replace(models[0], latency_s=models[0].latency_s + need)
+                scored = [(linearize(replace(p, tau_ff_s=tf), hover).rho, tf) for tf in cands]
+                p = replace(p, tau_ff_s=min(scored)[1])
+            ok = passes(p, models, need)
+            tried.append((delta, 1.0 if ok else 0.0))
+            if ok:
+                wm = worst_margin(p, models, max(4.0 * need, 0.05))
+                return Design(p, w_att, w_pos, inner.tau_in_s(out), wm, need, tau_m, tau_b,
+                              tuple(tried))
+            delta *= DELTA_STEP
+    zetas = ", ".join(f"{z:g}" for z in ZETAS)
+    why = (f"no delta up to {DELTA_MAX:g} m/s (zeta {zetas}) keeps the loop stable with "
+           f"{need * 1e3:.1f} ms "
            f"of extra delay at every corner (mass {m_min_kg:g}-{m_max_kg:g} kg, hover and "
            f"the plan's peak acceleration) with actuator_tau_s {inner.actuator_tau_s:g} s, "
            f"rate loop kp/ki/kd {'/'.join(f'{x:g}' for x in inner.rate_pid)}, latency "

@@ -175,7 +175,7 @@ def equilibrium(p: ControllerParams, m: LoopModel) -> tuple[np.ndarray, np.ndarr
     i += lay.n_int  # rate-loop integrators: zero
     est = list(p.initial_estimates())
     d = 1.0 / m.mass_kg
-    b1 = -(p.delta / p.zeta) * b3
+    b1 = np.zeros(3) if p.pseudo_ff else -(p.delta / p.zeta) * b3
     est[0:4] = [d, *b1]
     est[4:8] = [d, 0.0, 0.0, 0.0]
     x[i:i + 10] = est
