@@ -28,6 +28,25 @@ ROOT = Path(__file__).resolve().parent.parent / "configs"
 ZOO = ("paper", "crazyflie", "racer250", "f450", "heavy_lift")
 
 
+def plant_file(name: str) -> Path:
+    """The zoo vehicle's plant. ``paper``'s own (``plants/paper.yaml``) is the paper's
+    reproduction plant (no actuator limits, no cargo, offline only): the zoo flies it as
+    ``plants/paper_sitl.yaml`` (the same vehicle with actuator limits, for the SITL) with
+    the mission's 8 N, a hover throttle that matches, and the zoo's +30 % mass step 25 s
+    after lift-off."""
+    if name != "paper":
+        return ROOT / "plants" / f"{name}.yaml"
+    import yaml
+
+    d = yaml.safe_load((ROOT / "plants" / "paper_sitl.yaml").read_text())
+    d["events"] = [{"after_takeoff_s": 25.0, "mass_kg": 1.3 * d["mass_kg"]}]
+    d["actuators"]["thrust_max_n"] = 8.0  # what the zoo's paper mission states
+    d["autopilot"]["hover_mass_kg"] = d["mass_kg"]  # MPC_THR_HOVER as PX4 would learn it
+    f = Path("/tmp/zoo_paper_plant.yaml")
+    f.write_text(yaml.safe_dump(d))
+    return f
+
+
 def fly(name: str, output: str) -> dict[str, object]:
     import yaml
 
@@ -41,7 +60,7 @@ def fly(name: str, output: str) -> dict[str, object]:
                               "preflight": "ok" if pre.ok else "REFUSED: " + pre.reasons[0]}
     if not pre.ok:
         return row
-    pc = load_plant(ROOT / "plants" / f"{name}.yaml")
+    pc = load_plant(plant_file(name))
     r0 = from_config(m.trajectory).update(0.0)
     s0 = make_state(r0.pos_ned_m, r0.vel_ned_m_s, euler_to_rot(0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     pc = replace(pc, params=replace(pc.params, ground=False), initial_state=s0)
@@ -68,7 +87,7 @@ def fly_lockstep(name: str, output: str, out_dir: Path) -> dict[str, object]:
     mf = out_dir / "mission.yaml"
     mf.write_text(yaml.safe_dump(doc))
     app, sitl = free_udp_port(), free_udp_port()
-    child = start_sitl(str(ROOT / "plants" / f"{name}.yaml"), app, sitl, lockstep=True,
+    child = start_sitl(str(plant_file(name)), app, sitl, lockstep=True,
                        truth=out_dir / "truth.csv", autopilot="px4", duration_s=400.0)
     try:
         code = Runner(load_mission(mf), RunOptions(

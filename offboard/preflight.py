@@ -386,7 +386,8 @@ def _stability_lines(st: dict[str, Any] | None, design: dict[str, Any] | None) -
         keys = ("k1", "k2", "k3", "zeta", "sigma_max", "delta", "gamma1", "gamma2", "lambda1",
                 "lambda2", "tau_ff_s", "rate_clip_rad_s")
         out.append("  gains: auto -> " + ", ".join(
-            f"{k} {design[k]:.4g}" if isinstance(design[k], float) else f"{k} {design[k]}"
+            f"{k} {design[k]:.4g}" if isinstance(design[k], float)
+            else f"{k} {_vec(design[k])}" if isinstance(design[k], list) else f"{k} {design[k]}"
             for k in keys))
         out.append(f"    attitude bandwidth {design['w_att_rad_s']:.3g} rad/s, position "
                    f"{design['w_pos_rad_s']:.3g} rad/s, inner lags {design['tau_in_s'] * 1e3:.0f}"

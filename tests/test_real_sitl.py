@@ -53,9 +53,16 @@ class Listener(threading.Thread):
         self.stop = False
 
     def run(self) -> None:
+        asked = 0.0
         while not self.stop:
             m = self.conn.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True,
                                      timeout=0.5)
+            now = time.monotonic()
+            if m is not None and m.get_srcSystem() == 1 and not self.pos and now - asked > 2.0:
+                # ArduCopter streams nothing on a second serial port unless asked (SRn_*
+                # rates): LOCAL_POSITION_NED at 20 Hz on this link, as a GCS would
+                asked = now
+                self.conn.mav.command_long_send(1, 1, 511, 0, 32, 50_000, 0, 0, 0, 0, 0)
             if m is None:
                 continue
             if m.get_type() == "LOCAL_POSITION_NED":

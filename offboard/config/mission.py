@@ -129,7 +129,10 @@ CONTROLLER_SCHEMA: Schema = {
         "mass_tau_s": _f(None, 0.0, 1e4, lo_open=True, unit="s", nullable=True,
                          doc="time constant of the mass estimate about hover"),
         "disturbance_tau_s": _f(None, 0.0, 1e6, lo_open=True, unit="s", nullable=True,
-                                doc="time constant of the disturbance estimate"),
+                                doc="time constant of the disturbance estimate (default "
+                                    "max(60 s, 30 mass_tau_s); horizontally the faster of "
+                                    "max(5 s, 3 mass_tau_s) and max(15 s, 10 mass_tau_s) "
+                                    "that keeps the margins, else the same; given: all axes)"),
     },
     "initial": {
         "m_hat_kg": _f(0.15, 0.0, 1e4, lo_open=True, unit="kg"),

@@ -112,7 +112,7 @@ class Design:
         if p is not None:
             out.update(k1=p.k1, k2=p.k2, k3=p.k3, zeta=p.zeta, sigma_max=p.sigma_max,
                        delta=p.delta, gamma1=p.gamma1, gamma2=p.gamma2,
-                       lambda1=p.lambda1[0], lambda2=p.lambda2[0],
+                       lambda1=list(p.lambda1), lambda2=list(p.lambda2),
                        gamma_beta=list(p.gamma_beta), tau_ff_s=p.tau_ff_s,
                        rate_clip_rad_s=p.rate_clip_rad_s, bbar_ctrl_m_s2=p.bbar_m_s2,
                        b_hat0_m_s2=list(p.b_hat0_m_s2))
@@ -221,6 +221,21 @@ def worst_margin(p: ControllerParams, models: list[LoopModel], cap_s: float) -> 
     return worst
 
 
+def faster_horizontal_b(p: ControllerParams, models: list[LoopModel], need_s: float,
+                        tau_m: float) -> ControllerParams:
+    """Rule 3b: horizontally nothing competes with the mass estimate (it acts along the
+    thrust), so the horizontal disturbance estimate may be much faster than the vertical
+    one (an estimator's tilt bias, a wind, what the drag estimate misses): the fastest of
+    ``max(5 s, 3 tau_m)``, ``max(15 s, 10 tau_m)`` that keeps the design's margins."""
+    c = 1.0 + p.k2 * p.zeta * p.sigma_max
+    for tau_bh in (max(5.0, 3.0 * tau_m), max(15.0, 10.0 * tau_m)):
+        lam = c / (p.zeta * tau_bh)
+        q = replace(p, lambda1=(lam, lam, p.lambda1[2]), lambda2=(lam, lam, p.lambda2[2]))
+        if passes(q, models, need_s):
+            return q
+    return p
+
+
 def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_kg: float,
            m_nominal_kg: float, bbar_m_s2: float, j_nominal_kg_m2: Vec3,
            acc_peak_ned_m_s2: Vec3, max_rate_rad_s: float, mass_tau_s: float | None = None,
@@ -249,6 +264,8 @@ def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_k
                 p = replace(p, tau_ff_s=min(scored)[1])
             ok = passes(p, models, need)
             tried.append((delta, 1.0 if ok else 0.0))
+            if ok and disturbance_tau_s is None:
+                p = faster_horizontal_b(p, models, need, tau_m)
             if ok:
                 wm = worst_margin(p, models, max(4.0 * need, 0.05))
                 return Design(p, w_att, w_pos, inner.tau_in_s(out), wm, need, tau_m, tau_b,
