@@ -75,5 +75,5 @@ def test_raise_mass_raises_only_inside_the_bounds(kind: str) -> None:
     elif kind == "backstepping":
         assert m1 == pytest.approx(0.25) and m2 == pytest.approx(m.controller.m_max_kg)
         assert c.est[4] == pytest.approx(c.est[0])  # both Delta estimates
-    else:
-        assert m1 == pytest.approx(0.25) and m2 == pytest.approx(10.0)
+    else:  # the cascade: its integrator, inside the mission's bounds too
+        assert m1 == pytest.approx(0.25) and m2 == pytest.approx(m.controller.m_max_kg)

@@ -261,10 +261,12 @@ class CascadeController:
         return max(m * (g - self.vel_int[2]) / g, 0.01 * m)
 
     def raise_mass(self, m_kg: float) -> None:
-        """The vertical integrator moved so that it implies at least ``m_kg`` (the
-        take-off's thrust ramp, ``docs/takeoff.md``): ``i_vz = g (1 - m_kg / m)``."""
+        """The vertical integrator moved so that it implies at least ``m_kg``, inside the
+        mission's mass bounds (the take-off's thrust ramp, ``docs/takeoff.md``):
+        ``i_vz = g (1 - m_kg / m)``."""
         if math.isfinite(m_kg):
             g, m = self.params.g_m_s2, self.gains.m_nominal_kg
+            m_kg = min(max(m_kg, self.params.m_min_kg), self.params.m_max_kg)
             self.vel_int[2] = min(self.vel_int[2], g * (1.0 - m_kg / m))
 
     @property
