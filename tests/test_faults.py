@@ -14,9 +14,9 @@ its cargo steps moved to 7 s and 11 s after lift-off (timed from lift-off: how l
 spends before take-off varies, e.g. parameter reads under loss), so both happen while
 tracking and the steady-error window (the last 10 s of tracking) comes after them.
 
-Flights run two at a time (each is about a third of a core), in fixed pairs so the
-clean reference flies next to the 10 % loss flight it is compared with; a test asks for
-the flights it needs and gets the pair they belong to (cached for the module). After the
+Flights run two or three at a time (each is about a third of a core), in fixed groups so
+the clean reference flies next to the 10 % loss flight it is compared with; a test asks for
+the flights it needs and gets the group they belong to (cached for the module). After the
 app exits, the SITL runs on until the truth log shows the vehicle disarmed on the ground
 (an app that gave up leaves the vehicle to the autopilot's failsafe). Measured numbers go
 to the junit XML (``record_property``) and to stdout with ``-s``; docs/faults.md has them.
@@ -381,7 +381,8 @@ SPECS = {
     "cut2": Spec("cut2", ("--cut-at", f"{CUT_AT_S:g}", "--cut-for", "2"),
                  linger_until_relay_s=CUT_AT_S + 2.0 + 3.0),
 }
-PAIRS = (("clean", "loss10"), ("loss30", "delay20"), ("cut2",))
+# flown together (the cut is short and its app exits early: it fits beside the 30 % loss run)
+PAIRS = (("clean", "loss10"), ("loss30", "delay20", "cut2"))
 
 _port_lock = threading.Lock()
 _ports_taken: set[int] = set()
@@ -502,7 +503,7 @@ def fly(spec: Spec, out: Path, mission_file: Path, plant_file: Path) -> Flight:
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Flight]:
-    """``get(name)``: the flight, flown (with its pair, two at a time) on first use."""
+    """``get(name)``: the flight, flown (with its group, side by side) on first use."""
     base = tmp_path_factory.mktemp("faults")
     mission_file, plant_file = write_configs(base)
     done: dict[str, Flight] = {}

@@ -2,8 +2,8 @@
 MAVLink SITL in lockstep, against the issue's bars: steady mean error at most 0.03 m on a
 1 m circle at 0.4 m/s, the rate command at its clip under 1 % of the time, m_hat within 5 %
 of the truth after the +30 % mass step. Every zoo vehicle passes the check in both outputs
-now; the suite flies the lockstep cases that were hardest (the 30 g vehicle and the heavy
-lifter), benchmarks/zoo_table.py flies all ten (the README's table)."""
+now; the suite flies three of the lockstep cases that were hardest (the 30 g vehicle in both
+outputs, the heavy lifter), benchmarks/zoo_table.py flies all ten (the README's table)."""
 
 from __future__ import annotations
 
@@ -37,8 +37,7 @@ def test_zoo_offline_meets_the_bars(name: str, output: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "output"), [("crazyflie", "rate"), ("crazyflie", "torque"),
-                                            ("f450", "rate"), ("heavy_lift", "rate"),
-                                            ("heavy_lift", "torque")])
+                                            ("heavy_lift", "rate")])
 def test_zoo_through_the_sitl_in_lockstep(name: str, output: str, tmp_path: Path) -> None:
     """The whole flight (prime, offboard, arm, take-off from the ground, the circle with
     the +30 % step 25 s after lift-off, landing) over MAVLink."""

@@ -48,6 +48,7 @@ Pure: no clock, no I/O.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -236,6 +237,7 @@ def faster_horizontal_b(p: ControllerParams, models: list[LoopModel], need_s: fl
     return p
 
 
+@functools.lru_cache(maxsize=128)  # pure: a mission loaded again is designed once
 def design(base: ControllerParams, inner: InnerLoop, *, m_min_kg: float, m_max_kg: float,
            m_nominal_kg: float, bbar_m_s2: float, j_nominal_kg_m2: Vec3,
            acc_peak_ned_m_s2: Vec3, max_rate_rad_s: float, mass_tau_s: float | None = None,
