@@ -25,14 +25,20 @@ The rule (``docs/design.md`` derives it):
 3. **Adaptation in scale-free terms.** About hover the mass estimate converges with time
    constant ``tau_m = (1 + k2 zeta s) / (gamma1 g^2 zeta m^2)`` and the disturbance
    estimate with ``tau_b = (1 + k2 zeta s) / (zeta lambda1)``; gamma1 and lambda1 follow
-   from ``adaptation.mass_tau_s`` (default ``max(1.5 s, 4 / w_pos)``) and
-   ``adaptation.disturbance_tau_s`` (default ``max(60 s, 30 tau_m)``), so one template
+   from ``adaptation.mass_tau_s`` (default ``max(1.5 s, 1 / w_pos)``) and
+   ``adaptation.disturbance_tau_s`` (default ``max(60 s, 30 tau_m)``; horizontally the
+   fastest of ``max(5 s, 3 tau_m)``, ``max(15 s, 10 tau_m)`` that keeps the margins,
+   :func:`faster_horizontal_b`), so one template
    serves a 30 g and a 3 kg vehicle. gamma2 and lambda2 keep the paper's ratios; the
    inertia rates scale as ``1 / (delta J^2)`` from the paper's.
 4. **The law's equilibrium.** At a fixed point ``z20 = 0`` needs ``sigma(z0) = (delta /
-   zeta) b3``: a pseudo-disturbance the ``b`` estimate must carry. The design starts
-   ``b_hat`` there (``-(delta / zeta) e3``), widens its projection bound by ``delta /
-   zeta`` and compensates the hover offset along the reference's thrust axis.
+   zeta) b3``: a pseudo-disturbance ``b1`` must carry, and along a circle it turns with
+   the thrust axis. The design feeds it forward (``pseudo_ff``: ``-(delta / zeta) b3_d``
+   along the reference's thrust axis, its rate in ``Phi``), so ``b_hat`` starts at 0 and
+   carries only the true disturbance; its projection bound stays widened by ``delta /
+   zeta``, and the hover offset is compensated along the same axis. The check adds
+   robustness corners: the actuator lag ``UNCERTAINTY`` times longer and the rate loop
+   ``UNCERTAINTY`` times softer (:func:`loop_models`).
 5. **Rate output.** ``tau_ff`` is the candidate (0, the rate loop's time constant, plus the
    actuator lag) with the largest delay margin; the clip is a guard at 0.6 x
    ``safety.max_rate_rad_s``, not a tuning element.
