@@ -605,11 +605,15 @@ def test_loss_10_percent_completes(flights: Callable[[str], Flight],
 def test_loss_30_percent_completes_or_aborts_safely(
         flights: Callable[[str], Flight], record_property: Callable[[str, object], None]
 ) -> None:
-    """30 % loss: a completed flight or a safe abort (landed, disarmed), never a crash."""
+    """30 % loss: a completed flight or a safe abort (landed, disarmed; or refused before
+    arming), never a crash."""
     f = flights("loss30")
     s = f.summary
     _record(record_property, f)
-    assert f.code in (0, 1, 3), f.describe()
+    assert f.code in (0, 1, 2, 3), f.describe()
+    if f.code == 2:  # refused before arming: e.g. every SET_MESSAGE_INTERVAL lost, so the
+        # stream stays at its default 50 Hz and the sampling check refuses the delta
+        assert str(s.get("exit_reason", "")).startswith("preflight refused"), f.describe()
     assert not str(s.get("exit_reason", "")).startswith("exception"), f.describe()
     assert f.landed(), f.describe()
     assert all(f.files_complete.values()), f.files_complete
