@@ -78,23 +78,15 @@ def fly_lockstep(name: str, output: str, out_dir: Path) -> dict[str, object]:
 
     import yaml
 
-    from offboard.runtime.runner import Runner, RunOptions
-    from offboard_lab.demo import free_udp_port, score, start_sitl, stop_child
+    from offboard_lab.demo import fly_against_sitl, score
 
     doc = yaml.safe_load((ROOT / "missions" / f"{name}.yaml").read_text())
     doc["controller"]["output"] = output
     out_dir.mkdir(parents=True, exist_ok=True)
     mf = out_dir / "mission.yaml"
     mf.write_text(yaml.safe_dump(doc))
-    app, sitl = free_udp_port(), free_udp_port()
-    child = start_sitl(str(plant_file(name)), app, sitl, lockstep=True,
-                       truth=out_dir / "truth.csv", autopilot="px4", duration_s=400.0)
-    try:
-        code = Runner(load_mission(mf), RunOptions(
-            url=f"udpin:127.0.0.1:{app}", out_dir=str(out_dir), lockstep=True,
-            status_line=False, max_wall_s=240.0)).run()
-    finally:
-        stop_child(child)
+    code, _ = fly_against_sitl(load_mission(mf), plant_file(name), out_dir, autopilot="px4",
+                               max_wall_s=240.0)
     s = json.loads((out_dir / "summary.json").read_text())
     sc = score(out_dir)
     return {"code": code, "exit": s["exit_reason"].split(":")[0],

@@ -58,6 +58,32 @@ def stop_child(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
         p.wait(timeout_s)
 
 
+def fly_against_sitl(mission: Any, plant_file: str | Path, out: Path, *, autopilot: str,
+                     lockstep: bool = True, status_line: bool = False,
+                     max_wall_s: float = 600.0, extra: list[str] | None = None
+                     ) -> tuple[int, Runner]:
+    """``mission`` flown by the live runner against an ``offboard sitl`` child on free
+    loopback ports (its truth log ``out/truth.csv``, long enough for the whole plan); the
+    child is stopped on every exit path. Returns the exit code and the runner."""
+    app_port, sitl_port = free_udp_port(), free_udp_port()
+    while sitl_port == app_port:
+        sitl_port = free_udp_port()
+    m = mission
+    total = (m.prime_s + m.takeoff.hold_s + m.takeoff.duration_s + m.duration_s
+             + m.landing.duration_s + 60.0)
+    child = start_sitl(str(plant_file), app_port, sitl_port, lockstep=lockstep,
+                       truth=out / "truth.csv", autopilot=autopilot, duration_s=total,
+                       extra=extra)
+    try:
+        runner = Runner(m, RunOptions(url=f"udpin:127.0.0.1:{app_port}", out_dir=str(out),
+                                      lockstep=lockstep, status_line=status_line,
+                                      max_wall_s=max_wall_s))
+        code = runner.run()
+    finally:
+        stop_child(child)
+    return code, runner
+
+
 def score(out: Path) -> dict[str, Any]:
     """Score the flight in ``out`` against the SITL's truth log
     (:func:`offboard.summary.score_against_truth`)."""
@@ -78,21 +104,9 @@ def run_demo(out_dir: str, *, realtime: bool = False, autopilot: str = "px4",
     autopilot_config(load_plant(plant_file), autopilot)  # validate before starting anything
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    app_port, sitl_port = free_udp_port(), free_udp_port()
-    while sitl_port == app_port:
-        sitl_port = free_udp_port()
-    total = (m.prime_s + m.takeoff.hold_s + m.takeoff.duration_s + m.duration_s
-             + m.landing.duration_s + 60.0)
     wall0 = time.monotonic()
-    child = start_sitl(plant_file, app_port, sitl_port, lockstep=not realtime,
-                       truth=out / "truth.csv", autopilot=autopilot, duration_s=total)
-    try:
-        opts = RunOptions(url=f"udpin:127.0.0.1:{app_port}", out_dir=str(out),
-                          lockstep=not realtime, status_line=True,
-                          max_wall_s=600.0)
-        code = Runner(m, opts).run()
-    finally:
-        stop_child(child)
+    code, _ = fly_against_sitl(m, plant_file, out, autopilot=autopilot, lockstep=not realtime,
+                               status_line=True)
     wall = time.monotonic() - wall0
     summary_file = out / "summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.exists() else {}

@@ -20,8 +20,7 @@ import pytest
 
 from offboard.config import load_mission
 from offboard.log import read_csv
-from offboard.runtime.runner import Runner, RunOptions
-from offboard_lab.demo import free_udp_port, score, start_sitl, stop_child
+from offboard_lab.demo import fly_against_sitl, free_udp_port, score, start_sitl, stop_child
 from sitl.offline import simulate
 from sitl.plantconfig import load_plant
 
@@ -36,15 +35,9 @@ def fly(mission_file: Path, plant_file: Path, out: Path, *, lockstep: bool = Tru
     m = load_mission(mission_file)
     if mission_edit:
         m = replace(m, **mission_edit)
-    app, sitl = free_udp_port(), free_udp_port()
-    child = start_sitl(str(plant_file), app, sitl, lockstep=lockstep, truth=out / "truth.csv",
-                       autopilot=autopilot, duration_s=400.0)
-    try:
-        code = Runner(m, RunOptions(url=f"udpin:127.0.0.1:{app}", out_dir=str(out),
-                                    lockstep=lockstep, status_line=False,
-                                    max_wall_s=240.0)).run()
-    finally:
-        stop_child(child)
+    out.mkdir(parents=True, exist_ok=True)
+    code, _ = fly_against_sitl(m, plant_file, out, autopilot=autopilot, lockstep=lockstep,
+                               max_wall_s=240.0)
     s = json.loads((out / "summary.json").read_text())
     s["_code"] = code
     s["_score"] = score(out)

@@ -297,7 +297,7 @@ class BacksteppingController:
         """One controller tick: command from the current estimates, then Euler update
         (skipped with ``adapt`` False: the estimates frozen, e.g. on the ground)."""
         cmd, est_dot, status = self.evaluate(state, ref, self.est)
-        if adapt and self.params.adaptive and self.params.drag_max_1_s > 0.0:
+        if adapt and self.params.adaptive and self._drag_on:
             hi = self.params.drag_max_1_s
             eps = 0.05 * hi  # the raw state stays near its bounds (no wind-up)
             self.drag_hat = tuple(  # type: ignore[assignment]
@@ -336,11 +336,13 @@ class BacksteppingController:
             fx_, fy_, fz_ = -cx_ * vx, -cy_ * vy, -cz_ * vz
         else:
             fx_ = fy_ = fz_ = 0.0
-        if self._bias_thrust:  # ... or along the equilibrium thrust axis
+        if self._bias_thrust or self._pseudo_ff:
+            # the acceleration the thrust axis must hold: a_d less the disturbances
             bb = self._pb
-            ox, oy, oz = self.params.offset_ned_m(
-                (adx - bb.value(b2x) - fx_, ady - bb.value(b2y) - fy_,
-                 adz - bb.value(b2z) - fz_))
+            aex, aey, aez = (adx - bb.value(b2x) - fx_, ady - bb.value(b2y) - fy_,
+                             adz - bb.value(b2z) - fz_)
+        if self._bias_thrust:  # ... or along the equilibrium thrust axis
+            ox, oy, oz = self.params.offset_ned_m((aex, aey, aez))
             pdx -= ox
             pdy -= oy
             pdz -= oz
@@ -348,9 +350,7 @@ class BacksteppingController:
         ffx = ffy = ffz = 0.0  # the pseudo-disturbance feed-forward and its rate
         dfx = dfy = dfz = 0.0
         if self._pseudo_ff:
-            bb = self._pb
-            qx, qy, qz = (-adx + bb.value(b2x) + fx_, -ady + bb.value(b2y) + fy_,
-                          g - adz + bb.value(b2z) + fz_)
+            qx, qy, qz = -aex, -aey, g - aez  # g u3 - (a_d - b2_hat - drag)
             qn = math.sqrt(qx * qx + qy * qy + qz * qz) or 1.0
             qx, qy, qz = qx / qn, qy / qn, qz / qn
             kf = -dl / zeta

@@ -887,7 +887,7 @@ class MissionFSM:
             return
         self._lifted = self._lifted_now = True
         t = o.state_time_s
-        lead = o.pos_ned_m[2] - plan.update(t).pos_ned_m[2]  # how far the reference is up
+        lead = self._lead_m() or 0.0
         if lead > REANCHOR_LEAD_M and plan.phase_at(t) == "takeoff":
             self.plan = build_reference_plan(self.mission, plan.ground_ned_m, t,
                                              start_yaw_rad=plan.start.yaw_rad,

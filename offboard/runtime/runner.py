@@ -336,7 +336,7 @@ class Runner:
         ref = step.plan.update(st.t_s)
         h = self.horizon_s = self._horizon() if self._airborne(phase) else 0.0
         adapt = not step.on_ground
-        self._event(self.mass_ramp.apply(step, dt, self.ctrl, self._model_estimates()[0]))
+        self._event(self.mass_ramp.apply(step, dt, self.ctrl))
         if self.predictor is not None and h > 0.0:
             # evaluate the law at the state the setpoint will meet, one round trip on
             sp = self.predictor.predict(st, h, *self._model_estimates())

@@ -25,13 +25,17 @@ class MassRamp:
         self.ramp_s: float = mission.takeoff.mass_ramp_s
         self.rate_kg_s = (c.m_max_kg - c.m_min_kg) / self.ramp_s if self.ramp_s > 0 else 0.0
         self.g_m_s2: float = c.g_m_s2
+        self.m_min_kg: float = c.m_min_kg
+        self.m_max_kg: float = c.m_max_kg
         self.started_at_kg: float | None = None  # m_hat when the ramp began
         self.last_thrust_n: float | None = None  # the last command's (the runner sets it)
 
-    def apply(self, step: Step, dt_s: float, ctrl: Controller, m_hat_kg: float) -> str:
+    def apply(self, step: Step, dt_s: float, ctrl: Controller) -> str:
         """Raise ``ctrl``'s mass for this step; the event text, or ``""``."""
-        if self.rate_kg_s <= 0.0:
+        if self.rate_kg_s <= 0.0 or not (step.mass_ramp or step.lifted_off):
             return ""
+        m_hat_kg = 1.0 / ctrl.est[0] if ctrl.est[0] > 0.0 else self.m_max_kg
+        m_hat_kg = min(max(m_hat_kg, self.m_min_kg), self.m_max_kg)
         if step.mass_ramp:
             ctrl.raise_mass(m_hat_kg + dt_s * self.rate_kg_s)
             if self.started_at_kg is None:

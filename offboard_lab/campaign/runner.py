@@ -164,29 +164,19 @@ def _fly_link(c: Campaign, run: Run, mission: Mission, plant: PlantConfig
     import yaml
 
     from offboard.log import read_csv
-    from offboard.runtime.runner import Runner, RunOptions
-    from offboard_lab.demo import free_udp_port, score, start_sitl, stop_child
+    from offboard_lab.demo import fly_against_sitl, score
 
     work = Path(tempfile.mkdtemp(prefix=f"campaign-{run.run_id}-"))
     try:
         plant_file = work / "plant.yaml"
         plant_file.write_text(yaml.safe_dump(run_docs(c, run.overrides, run.vehicle)["plant"]))
-        app, sitl = free_udp_port(), free_udp_port()
-        while sitl == app:
-            sitl = free_udp_port()
         total = (mission.prime_s + mission.takeoff.hold_s + mission.takeoff.duration_s
                  + mission.duration_s + mission.landing.duration_s + 60.0)
         # a generous lockstep timeout: a loaded machine slows the run, it does not change it
-        child = start_sitl(str(plant_file), app, sitl, lockstep=True, truth=work / "truth.csv",
-                           autopilot=plant.raw["autopilot"]["dialect"], duration_s=total,
-                           extra=["--lockstep-timeout", "10"])
-        try:
-            runner = Runner(mission, RunOptions(url=f"udpin:127.0.0.1:{app}", out_dir=str(work),
-                                                lockstep=True, status_line=False,
-                                                max_wall_s=max(120.0, 20.0 * total)))
-            runner.run()
-        finally:
-            stop_child(child)
+        _, runner = fly_against_sitl(mission, plant_file, work,
+                                     autopilot=plant.raw["autopilot"]["dialect"],
+                                     max_wall_s=max(120.0, 20.0 * total),
+                                     extra=["--lockstep-timeout", "10"])
         if runner.signals:  # interrupted: the campaign stops, not this run alone
             raise KeyboardInterrupt
         s = json.loads((work / "summary.json").read_text())
