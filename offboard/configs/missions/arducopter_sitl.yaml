@@ -1,7 +1,14 @@
 # Real ArduCopter SITL, `--model quad` with Tools/autotest/default_params/copter.parm: a 3.0 kg
-# quad hovering at MOT_THST_HOVER 0.39, so about 75.4 N of collective thrust (issue 11's
-# measurement; the app does not yet read MOT_THST_HOVER). GUIDED_NOGPS with GUID_OPTIONS bit 3.
-# ArduCopter streams no ODOMETRY: the app pairs ATTITUDE_QUATERNION + LOCAL_POSITION_NED.
+# quad. GUIDED_NOGPS with GUID_OPTIONS bit 3 (thrust as thrust). ArduCopter streams no
+# ODOMETRY: the app pairs ATTITUDE_QUATERNION + LOCAL_POSITION_NED.
+# thrust_max_n: SET_ATTITUDE_TARGET.thrust is ArduCopter's linearised thrust, which its motor
+# output scales by 1 / (air density / sea level) (Thrust_Linearization::get_compensation_gain):
+# the unit is the sea-level thrust. The SITL frame is calibrated at 593 m AMSL
+# (SIM_Frame.h: hoverThrOut 0.39 at refAlt 593, density ratio 0.944), so its full sea-level
+# thrust is 3.0 x 9.8 / (0.39 x 0.944) = 79.8 N (75.4 N before this correction; measured
+# hover: CTUN.ThI 0.368, predicted 0.368). docs/real-sitl.md, "ArduCopter's thrust unit".
+# velocity_bias_tau_s: EKF3's LOCAL_POSITION_NED velocity is off the rate of its own position by
+# about 2.3 cm/s (measured over a circle), which the soft loop turned into a 6.5 cm offset.
 # tests/test_real_sitl.py flies this when OFFBOARD_ARDUCOPTER_SITL points at the binary.
 name: arducopter_sitl
 description: 'real ArduCopter SITL (--model quad, default 3.0 kg): 1 m circle at 0.3
@@ -15,6 +22,7 @@ link:
   target_compid: 1
   compid: 191
   heartbeat_timeout_s: 5.0
+  velocity_bias_tau_s: 2.0
 prime_s: 1.5
 takeoff:
   hold_s: 1.0
@@ -42,7 +50,7 @@ vehicle:
   - 0.05
   - 0.05
   - 0.09
-  thrust_max_n: 75.4
+  thrust_max_n: 79.8
   torque_max_nm:
   - 3.0
   - 3.0
