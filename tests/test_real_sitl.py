@@ -95,12 +95,58 @@ def _independent_error(out: Path, listener: Listener) -> float:
     return sum(errs) / len(errs)
 
 
+def _sih_truth(ulg: Path, out: Path) -> dict[str, float]:
+    """PX4 SIH's ground truth from its log (``vehicle_local_position_groundtruth``, published by
+    ``Sih::publish_ground_truth``, sih.cpp) against the reference and against EKF2's estimate
+    (``vehicle_local_position``, what ODOMETRY carries), over the last 10 s of tracking.
+
+    The two frames' origins differ by a constant (EKF2 sets its origin at its first GNSS fix):
+    the truth is moved into EKF2's frame by their mean difference over the app's first second,
+    on the ground before arming. Times: both are PX4's uptime (the app logs the vehicle clock).
+    """
+    ulog_mod = pytest.importorskip("pyulog", reason="pyulog (PX4's log reader) is not installed")
+    u = ulog_mod.ULog(str(ulg), ["vehicle_local_position_groundtruth", "vehicle_local_position"])
+    topic = {d.name: d.data for d in u.data_list}
+    gt, lp = topic["vehicle_local_position_groundtruth"], topic["vehicle_local_position"]
+    tg = [t * 1e-6 for t in gt["timestamp"]]
+    tl = [t * 1e-6 for t in lp["timestamp"]]
+    cols = read_csv(out / "flight.csv")
+
+    def at(ts: list[float], data: Any, t: float) -> tuple[float, float, float]:
+        k = min(len(ts) - 1, max(1, bisect.bisect_left(ts, t)))
+        a = (t - ts[k - 1]) / ((ts[k] - ts[k - 1]) or 1.0)
+        a = min(1.0, max(0.0, a))
+        return tuple(float(data[c][k - 1] + a * (data[c][k] - data[c][k - 1]))  # type: ignore[return-value]
+                     for c in ("x", "y", "z"))
+
+    t0 = cols["t_s"][0]
+    first = [i for i, t in enumerate(tg) if t0 <= t <= t0 + 1.0]
+    assert first, "the ground truth does not cover the flight's first second"
+    off = [sum(at(tl, lp, tg[i])[j] - float(gt[c][i]) for i in first) / len(first)
+           for j, c in enumerate(("x", "y", "z"))]
+    track = [i for i, ph in enumerate(cols["phase"]) if ph == 2]
+    t_end = cols["t_s"][track[-1]]
+    tt = [cols["t_s"][i] for i in track]
+    truth_ref, est_truth = [], []
+    for i, t in enumerate(tg):
+        if not t_end - 10.0 <= t <= t_end:
+            continue
+        g = [float(gt[c][i]) + off[j] for j, c in enumerate(("x", "y", "z"))]
+        k = track[min(len(tt) - 1, bisect.bisect_left(tt, t))]
+        truth_ref.append(math.dist(g, (cols["xd_m"][k], cols["yd_m"][k], cols["zd_m"][k])))
+        est_truth.append(math.dist(g, at(tl, lp, t)))
+    assert truth_ref, "no ground truth in the last 10 s of tracking"
+    return {"truth_ss_mean_err_m": sum(truth_ref) / len(truth_ref),
+            "estimate_minus_truth_mean_m": sum(est_truth) / len(est_truth),
+            "origin_offset_m": math.hypot(*off)}
+
+
 def _fly(mission: Path, url: str, out: Path, timeout_s: float = 300.0) -> dict[str, Any]:
     p = subprocess.run([sys.executable, "-m", "offboard_lab.cli", "run", str(mission),
                         "--connect", url, "--out", str(out), "--quiet"],
                        capture_output=True, text=True, timeout=timeout_s)
     s = json.loads((out / "summary.json").read_text())
-    s["_code"], s["_stderr"] = p.returncode, p.stderr[-3000:]
+    s["_code"], s["_stderr"], s["_out"] = p.returncode, p.stderr[-3000:], str(out)
     return s
 
 
@@ -108,10 +154,16 @@ def _assert_bars(s: dict[str, Any], independent_err_m: float, mass_kg: float) ->
     report = {k: s.get(k) for k in ("exit_reason", "ss_mean_err_m", "tilt_rms_deg",
                                     "rate_clip_share", "m_hat_final_kg", "state_rate_hz")}
     report["independent_ss_mean_err_m"] = independent_err_m
+    report.update(s.get("_truth", {}))
+    # what was measured, pass or fail, beside the flight's log (docs/real-sitl.md quotes it)
+    (Path(s["_out"]) / "bars.json").write_text(json.dumps(report, indent=1))
     assert s["_code"] == 0, report
     assert s["ss_mean_err_m"] <= 0.03 and independent_err_m <= 0.03, report
     assert s["tilt_rms_deg"] < 5.0 and s["rate_clip_share"] < 0.01, report
     assert abs(s["m_hat_final_kg"] - mass_kg) <= 0.05 * mass_kg, report
+    truth = s.get("_truth", {}).get("truth_ss_mean_err_m")
+    if truth is not None:  # PX4 SIH: the vehicle itself, not its estimate
+        assert truth <= 0.03, report
 
 
 @pytest.fixture
@@ -162,7 +214,8 @@ def arducopter(tmp_path: Path) -> Any:
     proc.wait(10)
 
 
-def _flight(tmp_path: Path, listen_url: str, mission: str, url: str, mass_kg: float) -> None:
+def _flight(tmp_path: Path, listen_url: str, mission: str, url: str, mass_kg: float,
+            truth: Any = None) -> None:
     listener = Listener(listen_url)
     listener.start()
     try:
@@ -172,12 +225,21 @@ def _flight(tmp_path: Path, listen_url: str, mission: str, url: str, mass_kg: fl
         assert not listener.armed, "left armed"
     finally:
         listener.close()
+    if truth is not None:
+        s["_truth"] = truth()
     _assert_bars(s, err, mass_kg)
 
 
 def test_px4_sih_full_flight(px4: Any, tmp_path: Path) -> None:
     # PX4 sends its GCS link to 14550, the companion link to 14540
-    _flight(tmp_path, "udpin:127.0.0.1:14550", "px4_sih.yaml", "udpin:127.0.0.1:14540", 1.0)
+
+    def truth() -> dict[str, float]:
+        logs = sorted((tmp_path / "rootfs").glob("log/*/*.ulg"))
+        assert logs, "no PX4 log to read SIH's ground truth from"
+        return _sih_truth(logs[-1], tmp_path / "out")
+
+    _flight(tmp_path, "udpin:127.0.0.1:14550", "px4_sih.yaml", "udpin:127.0.0.1:14540", 1.0,
+            truth)
 
 
 def test_arducopter_full_flight(arducopter: Any, tmp_path: Path) -> None:

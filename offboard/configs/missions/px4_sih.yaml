@@ -11,8 +11,10 @@ link:
   url: udpin:127.0.0.1:14540
   latency_s: 0.01
   # PX4 EKF2 on SIH: its velocity is off from the rate of its position by 0.2-0.3 m/s for
-  # seconds (docs/real-sitl.md, "Why PX4 SIH missed the bar"); estimate and remove that bias
-  velocity_bias_tau_s: 1.0
+  # seconds (docs/real-sitl.md, "Why PX4 SIH missed the bar"); estimate and remove that bias.
+  # 0.3 s: the position's rate below ~3 rad/s (1.0 s: 0.24-0.30 m; 0.3 s: 0.16-0.17 m;
+  # 0.15 s: 0.17 m; docs/real-sitl.md, session 6)
+  velocity_bias_tau_s: 0.3
   target_sysid: 1
   target_compid: 1
   compid: 191
