@@ -81,6 +81,8 @@ PLANT_SCHEMA: Schema = {
         "vel_m_s": _f(0.0, 0.0, 10.0, unit="m/s"),
         "att_rad": _f(0.0, 0.0, 1.0, unit="rad"),
         "rate_rad_s": _f(0.0, 0.0, 10.0, unit="rad/s"),
+        # constant offset of the published velocity from the rate of the published position
+        "vel_bias_ned_m_s": _v3((0.0, 0.0, 0.0), -10.0, 10.0, unit="m/s"),
     },
     "truth_log": {
         "path": Spec("str", None, nullable=True),

@@ -191,11 +191,16 @@ class Noise:
     vel_m_s: float = 0.0
     att_rad: float = 0.0
     rate_rad_s: float = 0.0
+    # a constant offset of the published velocity from the rate of the published position:
+    # an estimator that holds its position to GNSS but not its velocity (ArduCopter's EKF3 on
+    # its SITL: about 2.3 cm/s, docs/real-sitl.md)
+    vel_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def active(self) -> bool:
         """Whether any noise is configured."""
-        return any(x > 0.0 for x in (self.pos_m, self.vel_m_s, self.att_rad, self.rate_rad_s))
+        return any(x != 0.0 for x in (self.pos_m, self.vel_m_s, self.att_rad, self.rate_rad_s,
+                                      *self.vel_bias_ned_m_s))
 
 
 @dataclass
@@ -676,7 +681,7 @@ class SitlServer:
         if nz.active:
             g = self.rng.gauss
             pos = tuple(x + g(0.0, nz.pos_m) for x in pos)
-            vel = tuple(x + g(0.0, nz.vel_m_s) for x in vel)
+            vel = tuple(x + b + g(0.0, nz.vel_m_s) for x, b in zip(vel, nz.vel_bias_ned_m_s))
             om = tuple(x + g(0.0, nz.rate_rad_s) for x in om)
             if nz.att_rad > 0:
                 from offboard.geometry import euler_to_rot

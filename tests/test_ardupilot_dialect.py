@@ -9,6 +9,10 @@ sea-level thrust unit, Thrust_Linearization::get_compensation_gain) its m_hat wa
 (-5.7 %). Measured here (lockstep, ~5-6 s of wall time per flight): 0.0053 m, 0.53 deg, 0 %,
 2.998 kg; with 75.4 N, m_hat 2.837 kg (-5.4 %).
 
+The plant also publishes EKF3's measured velocity bias (2.3 cm/s against the rate of its
+position): without ``link.velocity_bias_tau_s`` the bundled flight holds 0.060 m (the binary
+0.065 m), with it 0.005 m.
+
 Not reproduced (and so not tested): the flip at lift-off with ``takeoff.vertical_s: 0``. The
 bundled dialect completes that flight (tilt RMS 0.53 deg, at most 6 deg after lift-off); its
 vehicle answers the app's first rate commands within 50 ms of lift-off, where the binary's
@@ -49,6 +53,19 @@ def test_real_arducopter_mission_same_verdict(tmp_path: Path) -> None:
     _common_bars(s)
     assert s["m_hat_final_kg"] == pytest.approx(MASS_KG, rel=0.05), s["m_hat_final_kg"]
     assert abs(s["_score"]["m_hat_rel_err"]) <= 0.05, s["_score"]
+
+
+def test_without_the_velocity_bias_filter_the_offset_returns(tmp_path: Path) -> None:
+    """Fix off: ``link.velocity_bias_tau_s`` null. The plant publishes EKF3's measured velocity
+    bias (2.3 cm/s); the law flies the velocity it is given and holds a position offset of
+    about ``2 c / w_pos`` against it, as on the binary (0.065 m there)."""
+    doc = yaml.safe_load(MISSION.read_text())
+    assert doc["link"]["velocity_bias_tau_s"] == 2.0
+    doc["link"]["velocity_bias_tau_s"] = None
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(yaml.safe_dump(doc))
+    s = fly(mission, PLANT, tmp_path / "out", autopilot="ardupilot")
+    assert s["ss_mean_err_m"] > 0.03, s["ss_mean_err_m"]
 
 
 def test_old_thrust_unit_gives_m_hat_low(tmp_path: Path) -> None:

@@ -58,6 +58,11 @@ autopilot:
     MOT_THST_EXPO: 0.65                # [CP] (also ArduCopter's default); matches thrust_curve
   # ardupilot: attitude target, spool and land_complete all on (the defaults): the real
   # ArduCopter behaviour, GUIDED_NOGPS body rates integrated into an attitude target
+# what ArduCopter's EKF3 publishes, measured on the real SITL (docs/real-sitl.md, "ArduCopter
+# meets the bars"): over one period of the circle LOCAL_POSITION_NED's velocity is
+# (-0.017, +0.016) m/s off the rate of its own position; the rest of the estimate is the truth
+noise:
+  vel_bias_ned_m_s: [-0.017, 0.016, 0.0]
 initial:
   pos_ned_m: [0.0, 0.0, 0.0]
 # ArduCopter's rate PIDs in this SITL's unit: gain x torque_max / J (the dialect serves them
