@@ -290,6 +290,12 @@ def _thrust(dialect: str, p: dict[str, float], hint: VehicleHint, warnings: list
                      f"{s0:g} + {s1 - s0:g} r = {act:.4f}, r from (1 - e) r + e r^2 = "
                      f"{hover:g} with MOT_THST_EXPO e = {e:g}; T_max is the thrust at "
                      f"SPIN_MAX = {s1:g} if the motors follow that curve")
+        lines.append("the unit is sea-level thrust: the motor output divides by the air "
+                     "density ratio (Thrust_Linearization::get_compensation_gain), so a hover "
+                     "throttle learned where the vehicle flies holds there; it is learned only "
+                     "in a level hover in a mode with vertical position control "
+                     "(Copter::update_throttle_hover), not in GUIDED_NOGPS (docs/"
+                     "autopilot-params.md: the SITL quad hovers at 0.368, not its 0.39)")
         if hover == AC_HOVER_DEFAULT:
             warnings.append(f"MOT_THST_HOVER = {hover:g} is ArduCopter's default: not learned "
                             f"yet (MOT_HOVER_LEARN = {p.get('MOT_HOVER_LEARN', 2):g}), so "
