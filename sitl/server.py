@@ -84,6 +84,7 @@ otherwise hear no text.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import random
@@ -196,9 +197,9 @@ class Noise:
     # its SITL: about 2.3 cm/s, docs/real-sitl.md)
     vel_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    @property
+    @functools.cached_property
     def active(self) -> bool:
-        """Whether any noise is configured."""
+        """Whether any noise is configured (read for every published state: computed once)."""
         return any(x != 0.0 for x in (self.pos_m, self.vel_m_s, self.att_rad, self.rate_rad_s,
                                       *self.vel_bias_ned_m_s))
 

@@ -38,6 +38,17 @@ def _fly(mission: Path, out: Path) -> dict:
     return fly(mission, PLANT, out, autopilot="ardupilot")
 
 
+def _fly_with(tmp_path: Path, section: str, key: str, shipped: object, value: object) -> dict:
+    """The shipped mission with one fix switched off (``section.key``: ``shipped`` -> ``value``),
+    written to a temporary YAML (the app is a child process)."""
+    doc = yaml.safe_load(MISSION.read_text())
+    assert doc[section][key] == shipped
+    doc[section][key] = value
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(yaml.safe_dump(doc))
+    return _fly(mission, tmp_path / "out")
+
+
 def _common_bars(s: dict) -> None:
     assert s["_code"] == 0, s["exit_reason"]
     assert s["exit_reason"].startswith("completed"), s["exit_reason"]
@@ -59,12 +70,7 @@ def test_without_the_velocity_bias_filter_the_offset_returns(tmp_path: Path) -> 
     """Fix off: ``link.velocity_bias_tau_s`` null. The plant publishes EKF3's measured velocity
     bias (2.3 cm/s); the law flies the velocity it is given and holds a position offset of
     about ``2 c / w_pos`` against it, as on the binary (0.065 m there)."""
-    doc = yaml.safe_load(MISSION.read_text())
-    assert doc["link"]["velocity_bias_tau_s"] == 2.0
-    doc["link"]["velocity_bias_tau_s"] = None
-    mission = tmp_path / "mission.yaml"
-    mission.write_text(yaml.safe_dump(doc))
-    s = fly(mission, PLANT, tmp_path / "out", autopilot="ardupilot")
+    s = _fly_with(tmp_path, "link", "velocity_bias_tau_s", 2.0, None)
     assert s["ss_mean_err_m"] > 0.03, s["ss_mean_err_m"]
 
 
@@ -73,12 +79,7 @@ def test_old_thrust_unit_gives_m_hat_low(tmp_path: Path) -> None:
     altitude instead of ArduCopter's sea-level unit (79.8 N). The flight still completes, but
     the app reads every thrust 0.944 x too small: m_hat more than 5 % low, by that ratio (the
     binary: 2.83 kg)."""
-    doc = yaml.safe_load(MISSION.read_text())
-    assert doc["vehicle"]["thrust_max_n"] == 79.8
-    doc["vehicle"]["thrust_max_n"] = 75.4
-    mission = tmp_path / "mission.yaml"
-    mission.write_text(yaml.safe_dump(doc))
-    s = _fly(mission, tmp_path / "out")
+    s = _fly_with(tmp_path, "vehicle", "thrust_max_n", 79.8, 75.4)
     _common_bars(s)
     m_hat = s["m_hat_final_kg"]
     assert m_hat < 0.95 * MASS_KG, m_hat

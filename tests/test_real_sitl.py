@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from offboard.log import read_csv
@@ -108,37 +109,24 @@ def _sih_truth(ulg: Path, out: Path) -> dict[str, float]:
     u = ulog_mod.ULog(str(ulg), ["vehicle_local_position_groundtruth", "vehicle_local_position"])
     topic = {d.name: d.data for d in u.data_list}
     gt, lp = topic["vehicle_local_position_groundtruth"], topic["vehicle_local_position"]
-    tg = [t * 1e-6 for t in gt["timestamp"]]
-    tl = [t * 1e-6 for t in lp["timestamp"]]
-    cols = read_csv(out / "flight.csv")
-
-    def at(ts: list[float], data: Any, t: float) -> tuple[float, float, float]:
-        k = min(len(ts) - 1, max(1, bisect.bisect_left(ts, t)))
-        a = (t - ts[k - 1]) / ((ts[k] - ts[k - 1]) or 1.0)
-        a = min(1.0, max(0.0, a))
-        return tuple(float(data[c][k - 1] + a * (data[c][k] - data[c][k - 1]))  # type: ignore[return-value]
-                     for c in ("x", "y", "z"))
-
+    tg, tl = gt["timestamp"] * 1e-6, lp["timestamp"] * 1e-6
+    truth = np.stack([gt[c] for c in "xyz"], 1)
+    est = np.stack([np.interp(tg, tl, lp[c]) for c in "xyz"], 1)  # at the truth's times
+    cols = {k: np.asarray(v) for k, v in read_csv(out / "flight.csv").items()}
     t0 = cols["t_s"][0]
-    first = [i for i, t in enumerate(tg) if t0 <= t <= t0 + 1.0]
-    assert first, "the ground truth does not cover the flight's first second"
-    off = [sum(at(tl, lp, tg[i])[j] - float(gt[c][i]) for i in first) / len(first)
-           for j, c in enumerate(("x", "y", "z"))]
-    track = [i for i, ph in enumerate(cols["phase"]) if ph == 2]
-    t_end = cols["t_s"][track[-1]]
-    tt = [cols["t_s"][i] for i in track]
-    truth_ref, est_truth = [], []
-    for i, t in enumerate(tg):
-        if not t_end - 10.0 <= t <= t_end:
-            continue
-        g = [float(gt[c][i]) + off[j] for j, c in enumerate(("x", "y", "z"))]
-        k = track[min(len(tt) - 1, bisect.bisect_left(tt, t))]
-        truth_ref.append(math.dist(g, (cols["xd_m"][k], cols["yd_m"][k], cols["zd_m"][k])))
-        est_truth.append(math.dist(g, at(tl, lp, t)))
-    assert truth_ref, "no ground truth in the last 10 s of tracking"
-    return {"truth_ss_mean_err_m": sum(truth_ref) / len(truth_ref),
-            "estimate_minus_truth_mean_m": sum(est_truth) / len(est_truth),
-            "origin_offset_m": math.hypot(*off)}
+    first = (tg >= t0) & (tg <= t0 + 1.0)
+    assert first.any(), "the ground truth does not cover the flight's first second"
+    off = (est[first] - truth[first]).mean(0)
+    track = cols["phase"] == 2
+    tt = cols["t_s"][track]
+    ref = np.stack([cols[k][track] for k in ("xd_m", "yd_m", "zd_m")], 1)
+    win = (tg >= tt[-1] - 10.0) & (tg <= tt[-1])
+    assert win.any(), "no ground truth in the last 10 s of tracking"
+    g = truth[win] + off
+    k = np.minimum(len(tt) - 1, np.searchsorted(tt, tg[win]))  # as _independent_error
+    return {"truth_ss_mean_err_m": float(np.linalg.norm(g - ref[k], axis=1).mean()),
+            "estimate_minus_truth_mean_m": float(np.linalg.norm(g - est[win], axis=1).mean()),
+            "origin_offset_m": float(np.linalg.norm(off))}
 
 
 def _fly(mission: Path, url: str, out: Path, timeout_s: float = 300.0) -> dict[str, Any]:

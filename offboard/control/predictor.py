@@ -126,10 +126,11 @@ def _rotate(r: Mat3 | tuple[float, ...], w: Vec3, dt: float) -> Mat3:
 class VelocityBias:
     """``link.velocity_bias_tau_s``: the velocity made consistent with the position.
 
-    PX4's EKF2 on SIH reports a velocity that is off from the rate of its own position estimate
-    by 0.2-0.3 m/s for seconds at a time (``docs/real-sitl.md``, "Why PX4 SIH missed the
-    bar"): the position is held to GPS, the velocity is not. A soft position loop turns
-    a velocity bias ``c`` into a position error of about ``c (2 / w_pos)``: 0.4 m at 1.26 rad/s.
+    Autopilots' estimators hold their position to GNSS but not their velocity: PX4's EKF2 on
+    SIH reports a velocity 0.2-0.3 m/s off the rate of its own position for seconds at a time,
+    ArduCopter's EKF3 on its SITL a steady 2.3 cm/s (``docs/real-sitl.md``). A soft position
+    loop turns a velocity bias ``c`` into a position error of about ``c (2 / w_pos)``: 0.4 m
+    and 6.5 cm there.
 
     A second-order complementary filter estimates that bias from the position: ``p_hat`` follows
     ``v_meas + c_hat`` and is pulled to the measured position, ``c_hat`` integrates what is left::
@@ -165,13 +166,13 @@ class VelocityBias:
 
     def update(self, st: VehicleState) -> VehicleState:
         """Take one state (time order), return it with the velocity corrected by the bias."""
-        if self._pos_hat_ned_m is None or self._t_s is None or st.t_s <= self._t_s:
-            if self._pos_hat_ned_m is None:
-                self._pos_hat_ned_m = st.pos_ned_m
-            self._t_s = st.t_s if self._t_s is None else max(self._t_s, st.t_s)
+        if self._pos_hat_ned_m is None or self._t_s is None:  # the first state
+            self._pos_hat_ned_m, self._t_s = st.pos_ned_m, st.t_s
+            return self.apply(st)
+        dt = st.t_s - self._t_s
+        if dt <= 0.0:  # not newer: nothing to integrate
             return self.apply(st)
         # a gap longer than tau is not integrated across: the filter restarts from here
-        dt = st.t_s - self._t_s
         self._t_s = st.t_s
         if dt > self.tau_s:
             self._pos_hat_ned_m = st.pos_ned_m
